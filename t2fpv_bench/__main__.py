@@ -1,0 +1,5 @@
+import sys
+
+from t2fpv_bench.cli import main
+
+sys.exit(main())

@@ -1,0 +1,122 @@
+"""Plugin API, version 1.
+
+Three kinds of plugin, each a class:
+
+* :class:`Imputer` fills the missing points of every observed history.
+* :class:`Corrector` refines an imputed history (CoFE is one).
+* :class:`Predictor` samples K future trajectories per agent.
+
+Contract (in the spirit of scikit-learn estimators):
+
+* Constructor keyword arguments are the plugin's whole configuration; ``get_config()`` returns
+  them.  Every class sets ``name``, ``version`` (its own) and ``api_version`` (this module's
+  :data:`API_VERSION`).
+* A plugin that needs no training implements only its inference method and works on numpy
+  arrays.
+* A trainable plugin also subclasses :class:`torch.nn.Module`, receives torch tensors, and
+  implements ``loss(batch, history)`` on a :class:`~t2fpv_bench.batch.TrainingBatch`; the harness
+  owns the optimiser, the epochs, model selection and checkpoints.
+* Inference methods get a :class:`~t2fpv_bench.batch.SceneBatch`, which holds no ground truth.
+* Inputs are never modified in place; outputs are new arrays of the documented shape, finite.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, ClassVar
+
+from t2fpv_bench.batch import SceneBatch, TrainingBatch
+
+#: The plugin API version this harness implements.
+API_VERSION = 1
+#: Plugin API versions this harness can load.
+SUPPORTED_API_VERSIONS = frozenset({1})
+
+KINDS = ("imputer", "corrector", "predictor")
+
+
+class Plugin:
+    """Common base of all plugins."""
+
+    kind: ClassVar[str] = ""
+    name: ClassVar[str] = ""
+    version: ClassVar[str] = "0"
+    api_version: ClassVar[int] = API_VERSION
+
+    def get_config(self) -> dict[str, Any]:
+        """Return the constructor arguments this plugin was built with."""
+        sig = inspect.signature(type(self).__init__)
+        out: dict[str, Any] = {}
+        for pname, param in sig.parameters.items():
+            if pname == "self" or param.kind in (param.VAR_POSITIONAL, param.VAR_KEYWORD):
+                continue
+            out[pname] = getattr(self, pname, param.default)
+        return out
+
+    @classmethod
+    def is_trainable(cls) -> bool:
+        """True when the plugin is a ``torch.nn.Module`` trained by the harness."""
+        try:
+            import torch
+        except ImportError:  # pragma: no cover
+            return False
+        return issubclass(cls, torch.nn.Module)
+
+
+class Imputer(Plugin):
+    """Fills missing history points.
+
+    ``impute(batch)`` returns the complete history [A, 8, 2] (same array type as
+    ``batch.obs``).  When ``keeps_observed`` is True, valid points are returned unchanged.
+    """
+
+    kind: ClassVar[str] = "imputer"
+    keeps_observed: ClassVar[bool] = True
+
+    def impute(self, batch: SceneBatch) -> Any:  # pragma: no cover - interface
+        """Return the imputed history [A, 8, 2]."""
+        raise NotImplementedError
+
+    def loss(self, batch: TrainingBatch) -> Any:  # pragma: no cover - interface
+        """Trainable imputers: the training loss of a batch (a scalar tensor)."""
+        raise NotImplementedError
+
+
+class Corrector(Plugin):
+    """Refines an imputed history.
+
+    ``correct(batch, history)`` returns the corrected history [A, 8, 2].  Trainable correctors
+    implement ``loss(batch, history)`` returning ``(loss, corrected_history)`` so the harness
+    can pass the corrected history on to the predictor.
+    """
+
+    kind: ClassVar[str] = "corrector"
+
+    def correct(self, batch: SceneBatch, history: Any) -> Any:  # pragma: no cover
+        """Return the corrected history [A, 8, 2]."""
+        raise NotImplementedError
+
+    def loss(self, batch: TrainingBatch, history: Any) -> tuple[Any, Any]:  # pragma: no cover
+        """Trainable correctors: ``(loss, corrected_history)`` for a training batch."""
+        raise NotImplementedError
+
+
+class Predictor(Plugin):
+    """Samples future trajectories.
+
+    ``predict(batch, history, k, seed)`` returns [A, k, 12, 2] absolute world positions for the
+    12 future steps, given the complete (imputed) history [A, 8, 2].  The same seed gives the
+    same samples.
+    """
+
+    kind: ClassVar[str] = "predictor"
+
+    def predict(
+        self, batch: SceneBatch, history: Any, k: int = 20, seed: int = 0
+    ) -> Any:  # pragma: no cover - interface
+        """Return K sampled futures [A, k, 12, 2]."""
+        raise NotImplementedError
+
+    def loss(self, batch: TrainingBatch, history: Any) -> Any:  # pragma: no cover
+        """Trainable predictors: the training loss of a batch (a scalar tensor)."""
+        raise NotImplementedError

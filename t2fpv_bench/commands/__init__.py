@@ -1,0 +1,1 @@
+"""One module per ``t2fpv-bench`` sub-command; each exposes ``register(subparsers)``."""

@@ -1,0 +1,30 @@
+"""Shared fixtures: the raw ETH/UCY copy (``$T2FPV_BENCH_RAW``, else ``../shared/data/eth_ucy``)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _raw_dir() -> Path | None:
+    env = os.environ.get("T2FPV_BENCH_RAW")
+    if env:
+        return Path(env)
+    guess = REPO.parent / "shared" / "data" / "eth_ucy"
+    return guess if guess.is_dir() else None
+
+
+@pytest.fixture(scope="session")
+def raw_dir() -> Path:
+    """The shared raw ETH/UCY split files (Social GAN layout)."""
+    path = _raw_dir()
+    if path is None or not path.is_dir():
+        pytest.fail(
+            "raw ETH/UCY data not found: set T2FPV_BENCH_RAW to the shared copy "
+            "(../shared/data/eth_ucy)"
+        )
+    return path
