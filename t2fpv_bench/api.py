@@ -68,6 +68,11 @@ class Imputer(Plugin):
 
     ``impute(batch)`` returns the complete history [A, 8, 2] (same array type as
     ``batch.obs``).  When ``keeps_observed`` is True, valid points are returned unchanged.
+
+    ``postprocess(history)`` runs after the corrector (or right after ``impute`` when there is
+    none); the default returns the history unchanged.  The reference's smoothing imputer uses it:
+    imputer -> CoFE -> smoothing -> predictor.  The imputer's full output is therefore
+    ``postprocess(impute(batch))``.
     """
 
     kind: ClassVar[str] = "imputer"
@@ -76,6 +81,10 @@ class Imputer(Plugin):
     def impute(self, batch: SceneBatch) -> Any:  # pragma: no cover - interface
         """Return the imputed history [A, 8, 2]."""
         raise NotImplementedError
+
+    def postprocess(self, history: Any) -> Any:
+        """Return the history after correction; identity unless overridden."""
+        return history
 
     def loss(self, batch: TrainingBatch) -> Any:  # pragma: no cover - interface
         """Trainable imputers: the training loss of a batch (a scalar tensor)."""
