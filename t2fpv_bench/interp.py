@@ -31,7 +31,7 @@ def fill_linear(xy: np.ndarray, valid: np.ndarray) -> np.ndarray:
     # first two and last two valid steps, for extrapolation
     order = np.argsort(~valid, axis=1, kind="stable")  # valid steps first, in time order
     first0 = order[:, 0]
-    first1 = order[:, np.minimum(1, t - 1)]
+    first1 = np.where(count >= 2, order[:, np.minimum(1, t - 1)], first0)
     last_pos = np.maximum(count - 1, 0)
     rows = np.arange(n)
     last0 = order[rows, last_pos]
