@@ -9,8 +9,11 @@ Three kinds of plugin, each a class:
 Contract (in the spirit of scikit-learn estimators):
 
 * Constructor keyword arguments are the plugin's whole configuration; ``get_config()`` returns
-  them.  Every class sets ``name``, ``version`` (its own) and ``api_version`` (this module's
-  :data:`API_VERSION`).
+  them.  Every class sets ``name``, ``version`` (its own) and ``api_version``: the plugin API
+  version it was written against, as a literal (``api_version = 1``), so that a later harness
+  can tell an old plugin from a current one.  The defaults below exist so that code imports;
+  the conformance kit (:mod:`t2fpv_bench.testing`) requires a plugin class to declare
+  ``version`` and ``api_version`` itself.  See ``docs/plugins.md``.
 * A plugin that needs no training implements only its inference method and works on numpy
   arrays.
 * A trainable plugin also subclasses :class:`torch.nn.Module`, receives torch tensors, and
@@ -32,6 +35,7 @@ API_VERSION = 1
 #: Plugin API versions this harness can load.
 SUPPORTED_API_VERSIONS = frozenset({1})
 
+#: The three plugin kinds, in pipeline order.
 KINDS = ("imputer", "corrector", "predictor")
 
 
@@ -67,7 +71,8 @@ class Imputer(Plugin):
     """Fills missing history points.
 
     ``impute(batch)`` returns the complete history [A, 8, 2] (same array type as
-    ``batch.obs``).  When ``keeps_observed`` is True, valid points are returned unchanged.
+    ``batch.obs``).  When ``keeps_observed`` is True, the valid points of the imputer's output
+    (``postprocess(impute(batch))``) are the observed ones, unchanged.
 
     ``postprocess(history)`` runs after the corrector (or right after ``impute`` when there is
     none); the default returns the history unchanged.  The reference's smoothing imputer uses it:
@@ -97,9 +102,15 @@ class Corrector(Plugin):
     ``correct(batch, history)`` returns the corrected history [A, 8, 2].  Trainable correctors
     implement ``loss(batch, history)`` returning ``(loss, corrected_history)`` so the harness
     can pass the corrected history on to the predictor.
+
+    ``keeps_observed``: when True, valid (tracked) points are returned unchanged and only the
+    missing ones are replaced (CoFE does this).  ``keeps_ego``: when True, the ego rows are
+    returned unchanged.  Both are promises the conformance kit checks; declare only what holds.
     """
 
     kind: ClassVar[str] = "corrector"
+    keeps_observed: ClassVar[bool] = False
+    keeps_ego: ClassVar[bool] = False
 
     def correct(self, batch: SceneBatch, history: Any) -> Any:  # pragma: no cover
         """Return the corrected history [A, 8, 2]."""
@@ -129,3 +140,18 @@ class Predictor(Plugin):
     def loss(self, batch: TrainingBatch, history: Any) -> Any:  # pragma: no cover
         """Trainable predictors: the training loss of a batch (a scalar tensor)."""
         raise NotImplementedError
+
+
+#: The base class of every plugin kind.
+KIND_BASES: dict[str, type[Plugin]] = {
+    "imputer": Imputer,
+    "corrector": Corrector,
+    "predictor": Predictor,
+}
+
+#: The inference method every plugin kind implements.
+INFERENCE_METHODS: dict[str, str] = {
+    "imputer": "impute",
+    "corrector": "correct",
+    "predictor": "predict",
+}

@@ -92,6 +92,8 @@ class SceneBatch:
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
+            if value is None:
+                continue
             t = torch.as_tensor(np.asarray(value) if not _is_torch(value) else value)
             if t.is_floating_point():
                 t = t.to(dtype)
@@ -100,28 +102,34 @@ class SceneBatch:
 
     def to_numpy(self) -> SceneBatch:
         """Return the same batch with numpy arrays."""
-        return replace(self, **{f.name: _to_numpy(getattr(self, f.name)) for f in fields(self)})
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is not None:
+                out[f.name] = _to_numpy(value)
+        return replace(self, **out)
 
     def select_scenes(self, scenes: Any) -> SceneBatch:
         """Return the batch of the given scene numbers, in that order."""
-        scenes = np.asarray(_to_numpy(scenes), dtype=np.int64)
+        scenes = np.asarray(_to_numpy(scenes), dtype=np.int64).reshape(-1)
         start = np.asarray(_to_numpy(self.scene_start), dtype=np.int64)
+        if scenes.size and (scenes.min() < 0 or scenes.max() >= len(start) - 1):
+            raise IndexError(f"scene numbers must lie in [0, {len(start) - 1}), got {scenes}")
         lengths = start[scenes + 1] - start[scenes]
-        rows = np.concatenate(
-            [np.arange(start[s], start[s + 1]) for s in scenes] or [np.zeros(0, np.int64)]
-        )
         new_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        # row r of the new batch is old row start[scene] + (r - new_start[scene position])
+        rows = np.repeat(start[scenes] - new_start[:-1], lengths) + np.arange(new_start[-1])
         out = {}
         for f in fields(self):
+            arr = getattr(self, f.name)
             if f.name == "scene_start":
-                value = new_start
+                value: Any = new_start
                 if _is_torch(self.obs):
                     import torch
 
                     value = torch.as_tensor(new_start, device=self.obs.device)
                 out[f.name] = value
-            else:
-                arr = getattr(self, f.name)
+            elif arr is not None:
                 out[f.name] = arr[rows] if not _is_torch(arr) else arr[_torch_index(rows, arr)]
         return replace(self, **out)
 

@@ -1,9 +1,47 @@
-"""`t2fpv-bench build` (not implemented yet)."""
+"""`t2fpv-bench build`: build the frozen FPV dataset from the raw split files."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Register the sub-command (placeholder until implemented)."""
+    """Register ``build``."""
+    p = sub.add_parser("build", help="build the frozen FPV dataset from the raw ETH/UCY files",
+                       description="Build the frozen FPV dataset (all 5 folds x 3 splits).")
+    p.add_argument("--raw", metavar="DIR", default=None,
+                   help="raw data directory (default: $T2FPV_BENCH_RAW, else the fetched cache)")
+    p.add_argument("--out", metavar="DIR", required=True, help="dataset directory to create")
+    p.add_argument("--source", choices=("sim", "bev"), default="sim",
+                   help="perception source: sim (simulated FPV, default) or bev (top-down)")
+    p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out directory")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the dataset and print where it is and its content hash."""
+    from t2fpv_bench.dataset import Dataset
+    from t2fpv_bench.dataset.build import build_dataset
+    from t2fpv_bench.errors import BenchError
+    from t2fpv_bench.raw import resolve_raw_dir
+
+    if args.workers < 1:
+        raise BenchError(f"--workers {args.workers}: expected a positive number")
+    raw = resolve_raw_dir(args.raw)
+    t0 = time.perf_counter()
+    out = build_dataset(raw, args.out, source=args.source, seed=args.seed, workers=args.workers,
+                        progress=True, overwrite=args.force)
+    seconds = time.perf_counter() - t0
+    ds = Dataset.open(out)
+    if args.json:
+        print(json.dumps({"path": str(out), "source": ds.source, "seed": args.seed,
+                          "content_hash": ds.content_hash, "seconds": round(seconds, 3)}))
+    else:
+        print(f"built {ds.source} dataset in {out} ({seconds:.1f} s)")
+        print(f"content hash {ds.content_hash}")
+    return 0

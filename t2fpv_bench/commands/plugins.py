@@ -1,9 +1,125 @@
-"""`t2fpv-bench plugins` (not implemented yet)."""
+"""`t2fpv-bench plugins`: list the installed plugins and check that they conform to the API.
+
+``plugins list`` imports every registered plugin to show its version; a plugin that cannot be
+loaded is reported (stderr, or ``errors`` in ``--json``) without hiding the others, unless
+``--strict``.  ``plugins doctor`` runs the conformance kit (:mod:`t2fpv_bench.testing`) on each
+plugin and prints one PASS/FAIL line per plugin; it exits 1 when any plugin fails.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from typing import Any
+
+from t2fpv_bench import registry
+from t2fpv_bench.api import KINDS
+from t2fpv_bench.errors import PluginError
+
+_COLUMNS = ("kind", "name", "version", "api_version", "distribution", "origin")
+_HEADERS = ("KIND", "NAME", "VERSION", "API", "DISTRIBUTION", "ORIGIN")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Register the sub-command (placeholder until implemented)."""
+    """Register ``plugins list`` and ``plugins doctor``."""
+    parser = sub.add_parser("plugins", help="list installed plugins and check them")
+    psub = parser.add_subparsers(dest="plugins_command", metavar="ACTION")
+    psub.required = True
+
+    p_list = psub.add_parser("list", help="list every registered plugin with its version")
+    p_list.add_argument("--json", action="store_true", help="print one JSON object")
+    p_list.add_argument(
+        "--strict", action="store_true", help="fail when any plugin cannot be loaded"
+    )
+    p_list.set_defaults(func=_list)
+
+    p_doc = psub.add_parser("doctor", help="run the conformance kit on plugins")
+    p_doc.add_argument(
+        "names", nargs="*", metavar="NAME",
+        help="plugin names or package.module:Class paths (default: every registered plugin)",
+    )
+    p_doc.add_argument("--json", action="store_true", help="print one JSON object")
+    p_doc.set_defaults(func=_doctor)
+
+
+def _list(args: argparse.Namespace) -> int:
+    plugins, problems = registry.list_plugins(strict=args.strict)
+    if args.json:
+        out = {"plugins": plugins, "errors": [p.as_dict() for p in problems]}
+        print(json.dumps(out, indent=2, sort_keys=False))
+        return 0
+    rows = [tuple(_cell(p[c]) for c in _COLUMNS) for p in plugins]
+    _print_table(_HEADERS, rows)
+    for problem in problems:
+        print(f"t2fpv-bench: warning: {problem.error}", file=sys.stderr)
+    return 0
+
+
+def _doctor(args: argparse.Namespace) -> int:
+    from t2fpv_bench.testing import run_checks
+
+    targets = _doctor_targets(args.names)
+    results: list[dict[str, Any]] = []
+    for kind, name, spec in targets:
+        entry: dict[str, Any] = {"name": name, "kind": kind}
+        try:
+            cls = registry.load_plugin(kind, name) if spec is None else spec.load()
+        except PluginError as exc:
+            entry.update(status="FAIL", checks_run=0, failed_checks=["load"],
+                         failed_check="load", message=str(exc))
+            results.append(entry)
+            continue
+        info = registry.describe_plugin(cls)
+        if ":" in name:  # a class given by path: show the name it is registered (or known) as
+            entry["name"] = info["name"]
+        entry.update({k: v for k, v in info.items() if k not in ("name", "kind")})
+        checks = run_checks(cls, kind, name)
+        failed = [c for c in checks if not c.passed]
+        entry.update(
+            status="FAIL" if failed else "PASS",
+            checks_run=len(checks),
+            failed_checks=[c.name for c in failed],
+            failed_check=failed[0].name if failed else None,
+            message=failed[0].message if failed else None,
+        )
+        results.append(entry)
+    ok = all(r["status"] == "PASS" for r in results)
+    if args.json:
+        print(json.dumps({"ok": ok, "results": results}, indent=2))
+    else:
+        width = max([len(r["name"]) for r in results] + [4])
+        for r in results:
+            head = f"{r['status']}  {r['kind']:<9}  {r['name']:<{width}}"
+            if r["status"] == "PASS":
+                print(f"{head}  ({r['checks_run']} checks)")
+            else:
+                extra = len(r["failed_checks"]) - 1
+                more = f" (+{extra} more failing)" if extra > 0 else ""
+                print(f"{head}  {r['failed_check']}: {r['message']}{more}")
+    return 0 if ok else 1
+
+
+def _doctor_targets(names: list[str]) -> list[tuple[str, str, Any]]:
+    """(kind, name, spec or None) for each plugin the doctor should examine."""
+    if not names:
+        targets: list[tuple[str, str, Any]] = []
+        for kind in KINDS:
+            specs, conflicts = registry.discover(kind)
+            for name in sorted(set(specs) | set(conflicts)):
+                targets.append((kind, name, specs.get(name)))
+        return targets
+    out = []
+    for name in names:
+        out.extend((kind, n, None) for kind, n in registry.find_plugin(name))
+    return out
+
+
+def _cell(value: Any) -> str:
+    return "-" if value is None else str(value)
+
+
+def _print_table(headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
+    for row in [headers, *rows]:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())

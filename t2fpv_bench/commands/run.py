@@ -1,9 +1,87 @@
-"""`t2fpv-bench run` (not implemented yet)."""
+"""`t2fpv-bench run`: train and test one imputer [+ corrector] + predictor over the folds."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
+
+from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.training.profiles import PROFILES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Register the sub-command (placeholder until implemented)."""
+    """Register ``run``."""
+    p = sub.add_parser(
+        "run",
+        help="train + test an imputer [+ CoFE] + predictor over the leave-one-out folds",
+        description="Train and test one (imputer, corrector, predictor) combination over the "
+        "leave-one-out folds under a training profile and seed.  Writes result.json, the test "
+        "predictions and per-epoch checkpoints into the run directory; running the same "
+        "command again resumes an interrupted run.",
+    )
+    p.add_argument("--imputer", required=True, help="imputer name or pkg.module:Class")
+    p.add_argument("--predictor", required=True, help="predictor name or pkg.module:Class")
+    p.add_argument("--corrector", default=None, help="corrector name or pkg.module:Class")
+    p.add_argument("--cofe", action="store_true", help="use the CoFE corrector")
+    p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
+                   help="CoFE training: faithful (reference: predictor gradient does not reach "
+                   "CoFE; default) or e2e (true end-to-end)")
+    p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
+                   help="training budget (default paper = reference hyperparameters)")
+    p.add_argument("--folds", nargs="+", choices=FOLDS, default=list(FOLDS), metavar="FOLD",
+                   help=f"folds to run (default all: {' '.join(FOLDS)})")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1, as reference)")
+    p.add_argument("--lr", type=float, default=None,
+                   help="learning rate (default: the predictor's reference lr, else 1e-4)")
+    p.add_argument("--dataset", type=Path, default=None, help="built dataset directory")
+    p.add_argument("--raw", type=Path, default=None,
+                   help="raw ETH/UCY data to build the default sim dataset from "
+                   "(default $T2FPV_BENCH_RAW); the build is cached")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default runs/<imputer>-<corrector|none>-<predictor>-"
+                   "<profile>-seed<N>)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="worker processes for building the dataset (default 1)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads (default 1; recorded, numbers depend on it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print only the result record (JSON)")
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run the benchmark and print the per-fold table (or the JSON record)."""
+    from t2fpv_bench.errors import BenchError
+    from t2fpv_bench.runner import RunConfig, format_table, run
+
+    corrector = args.corrector
+    if args.cofe:
+        if corrector not in (None, "cofe"):
+            raise BenchError(f"--cofe and --corrector {corrector} contradict each other")
+        corrector = "cofe"
+    options = {}
+    if args.cofe_mode is not None:
+        if corrector != "cofe":
+            raise BenchError("--cofe-mode needs --cofe")
+        options["mode"] = args.cofe_mode
+    elif corrector == "cofe":
+        options["mode"] = "faithful"
+    if args.threads < 1 or args.workers < 1:
+        raise BenchError("--threads and --workers must be at least 1")
+    config = RunConfig(
+        imputer=args.imputer, predictor=args.predictor, corrector=corrector,
+        corrector_options=options, profile=args.profile, folds=args.folds, seed=args.seed,
+        dataset=args.dataset, raw=args.raw, out=args.out, workers=args.workers,
+        threads=args.threads, lr=args.lr, progress=not args.no_progress,
+    )
+    record = run(config)
+    if args.json:
+        print(json.dumps(record, indent=2, allow_nan=False))
+    else:
+        print(f"run {record['run']} ({record['profile']['name']} profile, seed "
+              f"{record['seed']}, dataset {record['dataset']['content_hash'][:12]})")
+        print(format_table(record))
+        print(f"record: {Path(config.out) / 'result.json'}", file=sys.stderr)
+    return 0

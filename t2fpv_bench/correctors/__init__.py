@@ -1,0 +1,1 @@
+"""Built-in history correctors (plugins of kind ``corrector``)."""

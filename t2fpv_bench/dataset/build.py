@@ -1,0 +1,349 @@
+"""Build the frozen FPV dataset from the raw split files (all 5 folds x 3 splits).
+
+Plan: read the 74 split files; every distinct raw content (by sha256) is windowed once; train and
+val keep the location-balanced subsample (:mod:`.balance`), test keeps every window; the union of
+the windows any fold/split needs is perceived and assembled ONCE per distinct content, in work
+units of at most :data:`CHUNK` windows (run in a process pool); then every fold/split picks its
+scenes.  Work units and their seeds depend only on the raw data and the seed, and results are
+put together in unit order, so the bytes do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import uuid
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from t2fpv_bench import __version__
+from t2fpv_bench.dataset import balance
+from t2fpv_bench.dataset.assemble import (
+    MIN_PIXELS,
+    MIN_TRACK_POINTS,
+    MIN_VISIBLE_FRAMES,
+    Scenes,
+    assemble_bev,
+    assemble_sim,
+    concat_scenes,
+)
+from t2fpv_bench.dataset.card import json_safe, split_card
+from t2fpv_bench.dataset.format import FORMAT_VERSION, MANIFEST, SPLIT_ARRAYS, canonical_hash
+from t2fpv_bench.dataset.npzio import write_npz
+from t2fpv_bench.dataset.tracking_eval import (
+    COUNT_FIELDS,
+    EVAL_WINDOWS,
+    MAX_DIST,
+    summarize_counts,
+    window_counts,
+)
+from t2fpv_bench.dataset.windows import SEQ_LEN, ego_windows
+from t2fpv_bench.errors import DatasetError
+from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, split_files
+
+#: Perception sources.
+SOURCES = ("sim", "bev")
+#: Most windows per work unit (fixed, so units do not depend on the worker count).
+CHUNK = 1024
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """One work unit: a chunk of windows of one distinct raw content."""
+
+    content: str  # sha256
+    chunk: int
+    traj: RawTrajectories
+    windows: np.ndarray  # int64 [n, 2] (ego col, start row)
+    eval_idx: np.ndarray  # windows to score the tracker on (indices into ``windows``)
+    source: str
+    params: Any
+    seed: int  # perception draws per (seed, raw content, ego, frame): the same in every unit
+
+
+def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray]:
+    """Perceive and assemble one work unit; return its scenes and tracker counts."""
+    if unit.source == "bev":
+        from t2fpv_bench.perception import scene_headings
+
+        table = scene_headings(unit.traj, unit.params)
+        return assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS)))
+    from t2fpv_bench.perception import perceive_windows
+
+    perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
+    scenes = assemble_sim(unit.traj, unit.windows, perc)
+    counts = window_counts(unit.traj, unit.windows, perc, unit.eval_idx)
+    return scenes, counts
+
+
+@dataclass
+class _Content:
+    """A distinct raw content: its table, its ego windows, which of them the build needs."""
+
+    traj: RawTrajectories
+    windows: np.ndarray  # every ego window, canonical order
+    needed: np.ndarray  # bool [len(windows)]
+    evaluate: np.ndarray  # bool [len(windows)]
+
+
+@dataclass
+class _SplitPlan:
+    fold: str
+    split: str
+    names: list[str]  # raw file names, natural order
+    contents: list[str]  # sha256 per file
+    rows: list[np.ndarray]  # per file: selected rows of the content's windows
+
+
+def _default_params(source: str, params: Any) -> Any:
+    if params is not None:
+        return params
+    from t2fpv_bench.perception.params import PerceptionParams
+
+    return PerceptionParams()
+
+
+def _plan(raw_dir: Path, eval_windows: int
+          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str]]:
+    contents: dict[str, _Content] = {}
+    plans: list[_SplitPlan] = []
+    raw_hashes: dict[str, str] = {}
+    for fold in FOLDS:
+        for split in SPLITS:
+            names: list[str] = []
+            shas: list[str] = []
+            for path in split_files(raw_dir, fold, split):
+                name = path.relative_to(raw_dir).as_posix()
+                traj = read_split_file(path, name)
+                if traj.sha256 not in contents:
+                    w = ego_windows(traj)
+                    contents[traj.sha256] = _Content(
+                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), bool))
+                names.append(name)
+                shas.append(traj.sha256)
+                raw_hashes[name] = traj.sha256
+            # windows (unique starts) of the split, in canonical order
+            w_loc: list[str] = []
+            w_agents: list[np.ndarray] = []
+            w_file: list[np.ndarray] = []
+            w_start: list[np.ndarray] = []
+            for i, (name, sha) in enumerate(zip(names, shas, strict=True)):
+                starts, n_ego = np.unique(contents[sha].windows[:, 1], return_counts=True)
+                w_loc += [balance.location_of(name)] * len(starts)
+                w_agents.append(n_ego)
+                w_file.append(np.full(len(starts), i))
+                w_start.append(starts)
+            file_of = np.concatenate(w_file)
+            start_of = np.concatenate(w_start)
+            if split == "test":
+                keep = np.arange(len(file_of))
+            else:
+                keep = balance.balanced_windows(np.array(w_loc), np.concatenate(w_agents))
+            rows = []
+            for i, sha in enumerate(shas):
+                starts = start_of[keep[file_of[keep] == i]]
+                c = contents[sha]
+                sel = np.nonzero(np.isin(c.windows[:, 1], starts))[0]
+                c.needed[sel] = True
+                rows.append(sel)
+            # deterministic tracker-evaluation subsample: evenly spaced over the split's scenes
+            total = sum(len(r) for r in rows)
+            pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round()
+                             .astype(np.int64)) if total else np.zeros(0, np.int64)
+            offset = 0
+            for sha, r in zip(shas, rows, strict=True):
+                local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
+                contents[sha].evaluate[r[local]] = True
+                offset += len(r)
+            plans.append(_SplitPlan(fold, split, names, shas, rows))
+    return contents, plans, raw_hashes
+
+
+def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -> list[_Unit]:
+    units = []
+    for sha, c in contents.items():
+        need = np.nonzero(c.needed)[0]
+        for chunk, lo in enumerate(range(0, len(need), CHUNK)):
+            idx = need[lo:lo + CHUNK]
+            ev = np.nonzero(c.evaluate[idx])[0] if source == "sim" else np.zeros(0, np.int64)
+            units.append(_Unit(sha, chunk, c.traj, c.windows[idx], ev, source, params,
+                               int(seed)))
+    return units
+
+
+def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[tuple[Scenes, np.ndarray]]:
+    from tqdm import tqdm
+
+    results: list[Any] = [None] * len(units)
+    bar = tqdm(total=len(units), desc="build: perceive + assemble", unit="unit", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True)
+    try:
+        if workers <= 1:
+            for i, unit in enumerate(units):
+                results[i] = _run_unit(unit)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_run_unit, u): i for i, u in enumerate(units)}
+                for fut in as_completed(futures):
+                    results[futures[fut]] = fut.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+    return results
+
+
+def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
+                  scenes: dict[str, Scenes], union_index: dict[str, np.ndarray]
+                  ) -> dict[str, np.ndarray]:
+    parts: list[Scenes] = []
+    file_index, window_start, ego_id = [], [], []
+    for i, (sha, rows) in enumerate(zip(plan.contents, plan.rows, strict=True)):
+        c = contents[sha]
+        sc = scenes[sha].select(union_index[sha][rows])
+        lengths = np.diff(sc.scene_start)
+        parts.append(sc)
+        file_index.append(np.full(int(lengths.sum()), i, np.int32))
+        window_start.append(np.repeat(c.traj.frames[c.windows[rows, 1]], lengths))
+        ego_id.append(np.repeat(c.traj.ped_ids[c.windows[rows, 0]], lengths))
+    sc = concat_scenes(parts)
+    arrays = {
+        "scene_start": sc.scene_start,
+        "obs": sc.obs,
+        "valid": sc.valid,
+        "heading": sc.heading,
+        "gt_hist": sc.gt_hist,
+        "gt_fut": sc.gt_fut,
+        "is_ego": sc.is_ego,
+        "file_index": np.concatenate(file_index).astype(np.int32),
+        "raw_files": np.array(plan.names, dtype=str),
+        "window_start": np.concatenate(window_start).astype(np.int64),
+        "ego_id": np.concatenate(ego_id).astype(np.int64),
+        "agent_id": sc.agent_id,
+    }
+    assert tuple(arrays) == SPLIT_ARRAYS
+    return arrays
+
+
+def _tracking_stats(plan: _SplitPlan, counts: dict[str, dict[int, np.ndarray]],
+                    contents: dict[str, _Content]) -> dict[str, Any]:
+    rows = [counts[sha][int(r)] for sha, sel in zip(plan.contents, plan.rows, strict=True)
+            for r in sel[contents[sha].evaluate[sel]]]
+    summary = summarize_counts(np.array(rows).reshape(-1, len(COUNT_FIELDS)))
+    return {"mota": summary["mota"], "motp": summary["motp"], "idf1": summary["idf1"],
+            "id_switches": summary["id_switches"],
+            "tracking_gt_points": summary["num_gt_points"], "tracking_eval_windows": len(rows)}
+
+
+def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> dict[str, Any]:
+    """Return the manifest's ``params``: every builder parameter."""
+    out: dict[str, Any] = {
+        "obs_len": 8,
+        "pred_len": SEQ_LEN - 8,
+        "min_agents": 2,
+        "balance": {"fraction": balance.FRACTION, "shuffle_seed": balance.SHUFFLE_SEED,
+                    "splits": ["train", "val"], "unit": "window", "agents": "egos"},
+        "chunk_windows": CHUNK,
+    }
+    if source == "sim":
+        out["assembly"] = {"min_track_points": MIN_TRACK_POINTS, "min_pixels": MIN_PIXELS,
+                           "min_visible_frames": MIN_VISIBLE_FRAMES}
+        out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows}
+    out["perception"] = params.to_dict()
+    return out
+
+
+def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
+                  source: str = "sim", seed: int = 0, workers: int = 1, progress: bool = True,
+                  params: Any = None, overwrite: bool = False,
+                  tracking_windows: int = EVAL_WINDOWS) -> Path:
+    """Build the frozen dataset from ``raw_dir`` into ``out_dir``; return ``out_dir``.
+
+    ``params`` is a ``PerceptionParams`` (default: the package defaults; for ``bev`` only the
+    camera heading model is used).  ``tracking_windows``: windows per fold/split on which the
+    tracker is scored (``sim``).  The directory appears complete or not at all.
+    """
+    if source not in SOURCES:
+        raise DatasetError(f"unknown source {source!r}: expected one of {', '.join(SOURCES)}")
+    raw_dir = Path(raw_dir)
+    out = Path(out_dir)
+    if out.exists() and not overwrite:
+        raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
+    params = _default_params(source, params)
+    contents, plans, raw_hashes = _plan(raw_dir, int(tracking_windows))
+    units = _units(contents, source, params, seed)
+    results = _run_all(units, max(1, int(workers)), progress)
+
+    scenes: dict[str, Scenes] = {}
+    counts: dict[str, dict[int, np.ndarray]] = {}
+    union_index: dict[str, np.ndarray] = {}
+    for sha, c in contents.items():
+        mine = [(u, r) for u, r in zip(units, results, strict=True) if u.content == sha]
+        scenes[sha] = concat_scenes([r[0] for _, r in mine])
+        union_index[sha] = np.cumsum(c.needed) - 1
+        need = np.nonzero(c.needed)[0]
+        counts[sha] = {}
+        lo = 0
+        for u, r in mine:
+            for j, cnt in zip(u.eval_idx, r[1], strict=True):
+                counts[sha][int(need[lo + j])] = cnt
+            lo += len(u.windows)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
+    tmp.mkdir()
+    done = False
+    try:
+        files: dict[str, str] = {}
+        stats: dict[str, dict[str, Any]] = {}
+        for plan in plans:
+            arrays = _split_arrays(plan, contents, scenes, union_index)
+            rel = f"{plan.fold}/{plan.split}.npz"
+            (tmp / plan.fold).mkdir(exist_ok=True)
+            _write_split(tmp / rel, arrays)
+            files[rel] = _sha256(tmp / rel)
+            card = split_card(arrays)
+            if source == "sim":
+                card.update(_tracking_stats(plan, counts, contents))
+            stats.setdefault(plan.fold, {})[plan.split] = card
+        manifest = {
+            "format_version": FORMAT_VERSION,
+            "builder_version": __version__,
+            "source": source,
+            "seed": int(seed),
+            "params": build_params(source, params, int(tracking_windows)),
+            "raw_files": dict(sorted(raw_hashes.items())),
+            "files": files,
+            "content_hash": canonical_hash(files),
+            "stats": json_safe(stats),
+        }
+        text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
+        (tmp / MANIFEST).write_text(text, encoding="utf-8")
+        if out.exists():
+            trash = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:12]}"
+            os.replace(out, trash)
+            os.replace(tmp, out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+        done = True
+    finally:
+        if not done:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def _write_split(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    write_npz(path, arrays)
+
+
+def _sha256(path: Path) -> str:
+    from t2fpv_bench.raw import sha256_file
+
+    return sha256_file(path)

@@ -1,0 +1,58 @@
+"""The dataset card: per-split statistics of paper Table IV, and the paper's test values."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from t2fpv_bench.batch import OBS_LEN
+from t2fpv_bench.interp import fill_linear
+
+#: Paper Table IV (test splits): num_ego, num_dets, det_hist_ade ("Det MSE"), fpv_error_rate.
+PAPER_TABLE_IV: dict[str, dict[str, float]] = {
+    "eth": {"num_ego": 181, "num_dets": 60, "det_hist_ade": 2.05, "fpv_error_rate": 0.44},
+    "hotel": {"num_ego": 1053, "num_dets": 449, "det_hist_ade": 2.03, "fpv_error_rate": 0.51},
+    "univ": {"num_ego": 24334, "num_dets": 120072, "det_hist_ade": 1.13, "fpv_error_rate": 0.45},
+    "zara1": {"num_ego": 5939, "num_dets": 3686, "det_hist_ade": 0.64, "fpv_error_rate": 0.28},
+    "zara2": {"num_ego": 17608, "num_dets": 11775, "det_hist_ade": 1.05, "fpv_error_rate": 0.32},
+}
+
+
+def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None]:
+    """Return num_ego, num_dets, dets_per_ego, det_hist_ade and fpv_error_rate of one split.
+
+    ``det_hist_ade``: mean over detection rows of the mean Euclidean distance between the linearly
+    filled history and the GT history; ``fpv_error_rate``: sum(1 - valid) / (8 x num_dets).
+    """
+    is_ego = np.asarray(arrays["is_ego"], dtype=bool)
+    det = ~is_ego
+    num_ego = int(is_ego.sum())
+    num_dets = int(det.sum())
+    if num_dets:
+        valid = np.asarray(arrays["valid"])[det]
+        filled = fill_linear(np.asarray(arrays["obs"], np.float64)[det], valid)
+        err = np.linalg.norm(filled - np.asarray(arrays["gt_hist"], np.float64)[det], axis=-1)
+        ade: float | None = float(err.mean(axis=1).mean())
+        fpv: float | None = float((~valid).sum() / (OBS_LEN * num_dets))
+    else:
+        ade = fpv = None
+    return {
+        "num_ego": num_ego,
+        "num_dets": num_dets,
+        "dets_per_ego": float(num_dets / num_ego) if num_ego else None,
+        "det_hist_ade": ade,
+        "fpv_error_rate": fpv,
+    }
+
+
+def json_safe(value: object) -> object:
+    """Replace NaN/inf floats by None, recursively (strict JSON)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value

@@ -1,0 +1,225 @@
+"""Instance-segmentation render of the other pedestrians as seen from an ego camera.
+
+Every other pedestrian is a solid upright cylinder (a trimesh mesh built once per parameter
+set).  Its silhouette is the convex hull of its projected vertices; a body that crosses the
+camera's near plane is first clipped against it (the clipped solid is the convex hull of the
+vertices in front of the plane and the points where the mesh edges cross it), and a body whose
+footprint contains the camera is not drawn (the camera is inside it: back faces are culled, as
+in any rasteriser).  Bodies are filled far to near with ``cv2.fillConvexPoly`` (painter's
+algorithm, sub-pixel precise), so the nearest wins.  Per body the render returns its visible
+pixel count, the area of its un-occluded silhouette inside the image and the area of the whole
+un-occluded silhouette (inside the image or not), from which the detector derives occlusion and
+truncation at the image border.  No static scene occluders are modelled.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import trimesh
+
+from t2fpv_bench.perception.camera import to_camera
+from t2fpv_bench.perception.params import PerceptionParams
+
+#: Fixed-point sub-pixel bits of the rasteriser (1/16 pixel).
+_SHIFT = 4
+_SCALE = float(1 << _SHIFT)
+
+
+@dataclass(frozen=True, eq=False)
+class BodyModel:
+    """The body mesh: vertices float64 [V, 3] (base centre at the origin, z up), edges [E, 2]."""
+
+    vertices: np.ndarray
+    edges: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def body_model(params: PerceptionParams) -> BodyModel:
+    """Return the upright cylinder of ``params`` as a mesh (cached per parameter set)."""
+    mesh = trimesh.creation.cylinder(
+        radius=params.body_radius, height=params.body_height, sections=params.body_sections
+    )
+    verts = np.asarray(mesh.vertices, dtype=np.float64).copy()
+    verts[:, 2] -= verts[:, 2].min()  # stand on the ground
+    edges = np.asarray(mesh.edges_unique, dtype=np.int64).copy()
+    return BodyModel(verts, edges)
+
+
+@dataclass(frozen=True, eq=False)
+class Silhouettes:
+    """Projected silhouette point sets of bodies, in 1/16-pixel fixed point (OpenCV convention).
+
+    ``points[r]`` [V, 2] (float32 holding integers) are the projected mesh vertices of body
+    ``r``; a body clipped by the near plane has its point set in ``clipped[r]`` instead.
+    ``drawn`` is False for bodies that cannot appear (behind the near plane, outside the
+    horizontal FOV, or containing the camera); ``distance`` is the camera-to-axis ground
+    distance (draw order); ``bbox`` int64 [R, 4] the (x0, y0, x1, y1) pixel bounds (inclusive,
+    clipped to the image) of each drawn body.
+    """
+
+    points: np.ndarray  # float32 [R, V, 2]
+    clipped: dict[int, np.ndarray]
+    drawn: np.ndarray  # bool [R]
+    distance: np.ndarray  # float64 [R]
+    bbox: np.ndarray  # int64 [R, 4]
+
+    def of(self, r: int) -> np.ndarray:
+        """Return the point set of body ``r`` (float32 [n, 2])."""
+        pts = self.clipped.get(r)
+        return self.points[r] if pts is None else pts
+
+
+def _to_fixed(pts_cam: np.ndarray, params: PerceptionParams) -> np.ndarray:
+    """Camera-frame points [..., 3] (depth >= near) to fixed-point pixel coordinates [..., 2]."""
+    inv = params.focal_px / pts_cam[..., 0]
+    pts = np.empty(pts_cam.shape[:-1] + (2,), dtype=np.float64)
+    # OpenCV puts pixel centres at integer coordinates
+    pts[..., 0] = (params.cx - 0.5 + pts_cam[..., 1] * inv) * _SCALE
+    pts[..., 1] = (params.cy - 0.5 - (pts_cam[..., 2] - params.camera_height) * inv) * _SCALE
+    return np.round(pts).astype(np.float32)
+
+
+def silhouettes(axis_cam: np.ndarray, params: PerceptionParams) -> Silhouettes:
+    """Project bodies standing at camera-frame ground points ``axis_cam`` [R, 2] (depth,
+    lateral), with near-plane clipping, vectorised over bodies."""
+    axis_cam = np.asarray(axis_cam, dtype=np.float64).reshape(-1, 2)
+    model = body_model(params)
+    verts, edges = model.vertices, model.edges
+    nv = len(verts)
+    r = params.body_radius
+    depth = axis_cam[:, 0]
+    lat = axis_cam[:, 1]
+    dist = np.hypot(depth, lat)
+    half = params.hfov / 2.0
+    ch, sh = math.cos(half), math.sin(half)
+    with np.errstate(invalid="ignore"):
+        out_right = lat * ch - depth * sh > r
+        out_left = -lat * ch - depth * sh > r
+        drawn = (depth + r > params.near_plane) & (dist > r) & ~out_right & ~out_left
+    n = len(axis_cam)
+    points = np.zeros((n, nv, 2), dtype=np.float32)
+    bbox = np.zeros((n, 4), dtype=np.int64)
+    idx = np.nonzero(drawn)[0]
+    clipped: dict[int, np.ndarray] = {}
+    if len(idx) == 0:
+        return Silhouettes(points, clipped, drawn, dist, bbox)
+    pc = np.empty((len(idx), nv, 3))
+    pc[..., 0] = depth[idx, None] + verts[None, :, 0]
+    pc[..., 1] = lat[idx, None] + verts[None, :, 1]
+    pc[..., 2] = verts[None, :, 2]
+    front = pc[..., 0] >= params.near_plane
+    whole = front.all(axis=1)
+    points[idx[whole]] = _to_fixed(pc[whole], params)
+    lo = np.zeros((len(idx), 2))
+    hi = np.zeros((len(idx), 2))
+    if whole.any():
+        lo[whole] = points[idx[whole]].min(axis=1)
+        hi[whole] = points[idx[whole]].max(axis=1)
+    for j in np.nonzero(~whole)[0]:
+        v = pc[j]
+        a, b = v[edges[:, 0]], v[edges[:, 1]]
+        da = a[:, 0] - params.near_plane
+        db = b[:, 0] - params.near_plane
+        cross = (da * db) < 0
+        t = da[cross] / (da[cross] - db[cross])
+        hit = a[cross] + t[:, None] * (b[cross] - a[cross])
+        hit[:, 0] = params.near_plane
+        pts = _to_fixed(np.concatenate([v[front[j]], hit]), params)
+        if len(pts) < 3:
+            drawn[idx[j]] = False
+            continue
+        clipped[int(idx[j])] = pts
+        lo[j], hi[j] = pts.min(axis=0), pts.max(axis=0)
+    w, h = params.image_width, params.image_height
+    lo = np.floor(lo / _SCALE) - 1  # one pixel of margin for the rasteriser's edge rule
+    hi = np.ceil(hi / _SCALE) + 1
+    bbox[idx, 0] = np.clip(lo[:, 0], 0, w - 1)
+    bbox[idx, 1] = np.clip(lo[:, 1], 0, h - 1)
+    bbox[idx, 2] = np.clip(hi[:, 0], 0, w - 1)
+    bbox[idx, 3] = np.clip(hi[:, 1], 0, h - 1)
+    return Silhouettes(points, clipped, drawn, dist, bbox)
+
+
+def _image_rect(params: PerceptionParams) -> np.ndarray:
+    w, h = params.image_width, params.image_height
+    return (np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]],
+                     dtype=np.float32) * _SCALE)
+
+
+def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
+              image: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray,
+                                                        np.ndarray, np.ndarray]:
+    """Draw the bodies ``rows`` (indices into ``sil``, all drawable) far to near into one image.
+
+    Returns ``(labels, visible, in_image, full)``: ``labels`` uint16 [H, W] with 0 = background
+    and ``i + 1`` = body ``rows[i]``; ``visible`` int64 [len(rows)] pixel counts; ``in_image``
+    and ``full`` float64 areas (pixels) of the un-occluded silhouettes inside the image and in
+    total.  With a reusable all-zero uint16 ``image`` buffer, the buffer is left all zero again
+    and ``labels`` is None.
+    """
+    shape = (params.image_height, params.image_width)
+    reuse = image is not None
+    if image is None:
+        image = np.zeros(shape, dtype=np.uint16)
+    rows = np.asarray(rows, dtype=np.int64)
+    m = len(rows)
+    in_image = np.zeros(m)
+    full = np.zeros(m)
+    if m == 0:
+        return (None if reuse else image), np.zeros(0, dtype=np.int64), in_image, full
+    rect = _image_rect(params)
+    order = np.argsort(-sil.distance[rows], kind="stable")
+    for i in order:
+        hull = cv2.convexHull(sil.of(int(rows[i])))
+        cv2.fillConvexPoly(image, hull.astype(np.int32), int(i) + 1, cv2.LINE_8, _SHIFT)
+        full[i] = cv2.contourArea(hull)
+        in_image[i] = cv2.intersectConvexConvex(hull, rect)[0]
+    bb = sil.bbox[rows]
+    x0, y0 = bb[:, 0].min(), bb[:, 1].min()
+    x1, y1 = bb[:, 2].max() + 1, bb[:, 3].max() + 1
+    roi = image[y0:y1, x0:x1]
+    hist = cv2.calcHist([roi], [0], None, [m + 1], [0, m + 1]).ravel()
+    visible = hist[1:].astype(np.int64)
+    area = _SCALE * _SCALE
+    if reuse:
+        roi.fill(0)
+        return None, visible, in_image / area, full / area
+    return image, visible, in_image / area, full / area
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """One ego view.  ``ids`` int32 [H, W]: index into the bodies passed, -1 background;
+    ``visible`` int32 [N] pixel counts; ``in_image`` / ``full`` float64 [N] un-occluded
+    silhouette areas inside the image / in total (pixels; 0 where not drawn)."""
+
+    ids: np.ndarray
+    visible: np.ndarray
+    in_image: np.ndarray
+    full: np.ndarray
+
+
+def render_view(cam_xy: np.ndarray, yaw: float, others_xy: np.ndarray,
+                params: PerceptionParams) -> RenderResult:
+    """Render the bodies standing at world points ``others_xy`` [N, 2] (NaN rows: absent) from a
+    camera at ``cam_xy`` [2] with heading ``yaw``."""
+    others_xy = np.asarray(others_xy, dtype=np.float64).reshape(-1, 2)
+    n = len(others_xy)
+    axis = to_camera(others_xy, np.asarray(cam_xy, dtype=np.float64), float(yaw))
+    sil = silhouettes(np.nan_to_num(axis, nan=-1e9), params)
+    rows = np.nonzero(sil.drawn)[0]
+    labels, vis, in_img, full = rasterise(sil, rows, params)
+    lut = np.concatenate([[-1], rows]).astype(np.int32)
+    ids = np.take(lut, labels)
+    visible = np.zeros(n, dtype=np.int32)
+    visible[rows] = vis
+    in_image = np.zeros(n)
+    in_image[rows] = in_img
+    full_a = np.zeros(n)
+    full_a[rows] = full
+    return RenderResult(ids, visible, in_image, full_a)

@@ -1,0 +1,1 @@
+"""Built-in trajectory predictors (plugins of kind ``predictor``)."""

@@ -1,0 +1,46 @@
+"""Tracker scoring (py-motmetrics CLEAR-MOT / IDF1) on a hand-made window."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from t2fpv_bench.dataset.tracking_eval import COUNT_FIELDS, summarize_counts, window_counts
+from t2fpv_bench.raw import RawTrajectories
+
+
+def test_switch_false_positive_and_miss():
+    t = np.arange(20, dtype=float)
+    xy = np.full((20, 3, 2), np.nan)
+    xy[:, 0] = np.stack([t, np.full(20, -5.0)], 1)  # ego
+    xy[:, 1] = np.stack([t, np.zeros(20)], 1)  # the one visible GT
+    xy[:, 2] = np.stack([t, np.full(20, 9.0)], 1)  # never visible enough
+    traj = RawTrajectories("a/b.txt", "0" * 64, np.arange(20) * 10, np.array([1, 2, 3]), xy)
+    gt = xy[:8, 1]
+    trk_a = np.full((8, 2), np.nan)
+    trk_a[:4] = gt[:4] + [0.0, 0.1]  # id 7 follows the GT for 4 frames
+    trk_b = np.full((8, 2), np.nan)
+    trk_b[4:7] = gt[4:7] + [0.0, 0.3]  # then id 8 for 3 frames; frame 7 is a miss
+    trk_c = np.full((8, 2), np.nan)
+    trk_c[2] = [50.0, 50.0]  # a false positive
+    perc = SimpleNamespace(
+        vis_window=np.array([0, 0, 0]), vis_ped=np.array([0, 1, 2]),
+        vis_pixels=np.array([[900] * 8, [150] * 8, [99] * 8], np.int32),
+        trk_window=np.array([0, 0, 0]), trk_id=np.array([7, 8, 9]),
+        trk_xy=np.stack([trk_a, trk_b, trk_c]),
+    )
+    counts = window_counts(traj, np.array([[0, 0]]), perc, np.array([0]))
+    c = dict(zip(COUNT_FIELDS, counts[0], strict=True))
+    assert c["num_objects"] == 8
+    assert c["num_switches"] == 1 and c["num_false_positives"] == 1 and c["num_misses"] == 1
+    assert c["num_matches"] == 6  # 7 matched frames, one of them the switch
+    s = summarize_counts(counts)
+    assert s["mota"] == pytest.approx(1 - 3 / 8)
+    assert s["motp"] == pytest.approx((4 * 0.1 + 3 * 0.3) / 7)
+    # IDF1: GT <-> id 7 (4 frames): IDTP 4, IDFN 4, IDFP 3 + 1
+    assert s["idf1"] == pytest.approx(2 * 4 / (2 * 4 + 4 + 4))
+    assert s["id_switches"] == 1
+    # counts add up over windows
+    assert summarize_counts(np.vstack([counts, counts]))["mota"] == pytest.approx(s["mota"])

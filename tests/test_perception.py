@@ -1,0 +1,342 @@
+"""Simulated FPV perception on hand-made scenes with known answers."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from t2fpv_bench.perception import PerceptionParams, perceive_images, perceive_windows
+from t2fpv_bench.perception.camera import headings, project, to_camera, to_world
+from t2fpv_bench.perception.detector import detection_probability, image_uniforms
+from t2fpv_bench.perception.params import step_seconds
+from t2fpv_bench.perception.render import render_view
+from t2fpv_bench.perception.tracker import kalman_model, kf_predict, kf_update, track_windows
+from t2fpv_bench.raw import RawTrajectories
+
+P = PerceptionParams()
+
+
+def view(*others: tuple[float, float], params: PerceptionParams = P):
+    """Render bodies at camera-frame (depth, lateral) points from a camera at the origin
+    looking along +x (lateral right = -y)."""
+    xy = np.array([[d, -lat] for d, lat in others], dtype=np.float64)
+    return render_view(np.zeros(2), 0.0, xy, params)
+
+
+def make_traj(xy: np.ndarray, name: str = "scene.txt") -> RawTrajectories:
+    xy = np.asarray(xy, dtype=np.float64)
+    t, p = xy.shape[:2]
+    return RawTrajectories(name, "ab" * 32, np.arange(t) * 10, np.arange(1, p + 1), xy)
+
+
+# --- camera -----------------------------------------------------------------------------
+
+
+def test_camera_intrinsics_match_the_paper() -> None:
+    assert P.focal_px == 360.0
+    assert math.degrees(P.vfov) == pytest.approx(67.38, abs=0.01)
+    assert math.degrees(P.hfov) == pytest.approx(83.27, abs=0.01)
+    uv = project(np.array([5.0, 5.0]), np.array([0.0, 5.0 * math.tan(P.hfov / 2)]),
+                 np.array([P.camera_height, P.camera_height]), P)
+    np.testing.assert_allclose(uv, [[320.0, 240.0], [640.0, 240.0]])
+
+
+def test_camera_frame_round_trip_and_orientation() -> None:
+    cam = np.array([1.0, 2.0])
+    yaw = math.pi / 2  # looking along +y: +x is to the right
+    dl = to_camera(np.array([[1.0, 5.0], [3.0, 2.0]]), cam, yaw)
+    np.testing.assert_allclose(dl, [[3.0, 0.0], [0.0, 2.0]], atol=1e-12)
+    np.testing.assert_allclose(to_world(dl, cam, yaw), [[1.0, 5.0], [3.0, 2.0]], atol=1e-12)
+
+
+def test_heading_follows_travel_with_slerp_corner_and_standing_hold() -> None:
+    # east 3 steps, then north 2 steps, then stand 2 steps
+    pts = [(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (3, 2), (3, 2)]
+    xy = np.array(pts, dtype=np.float64)[:, None, :]
+    yaw = headings(xy, np.ones((len(pts), 1), bool), 0.4, P)[:, 0]
+    np.testing.assert_allclose(yaw[:3], 0.0, atol=1e-12)
+    assert yaw[3] == pytest.approx(math.pi / 4)  # midpoint of east and north
+    np.testing.assert_allclose(yaw[4:], math.pi / 2, atol=1e-12)  # standing keeps heading
+
+
+def test_heading_slerp_takes_the_shortest_arc() -> None:
+    a, b = math.radians(170), math.radians(-170)
+    p1 = np.array([math.cos(a), math.sin(a)])
+    xy = np.array([[0.0, 0.0], p1, p1 + [math.cos(b), math.sin(b)]])[:, None, :]
+    yaw = headings(xy, np.ones((3, 1), bool), 0.4, P)[:, 0]
+    assert abs(abs(yaw[1]) - math.pi) < 1e-9  # 180 deg, not 0 deg
+
+
+def test_eth_content_has_longer_steps() -> None:
+    assert step_seconds("eth/test/biwi_eth.txt") == pytest.approx(0.6667, abs=1e-3)
+    assert step_seconds("hotel/train/biwi_eth_train.txt") == pytest.approx(0.6667, abs=1e-3)
+    assert step_seconds("hotel/test/biwi_hotel.txt") == 0.4
+
+
+# --- render -----------------------------------------------------------------------------
+
+
+def test_body_straight_ahead_has_the_projected_size() -> None:
+    r = view((10.0, 0.0))
+    ys, xs = np.nonzero(r.ids == 0)
+    assert xs.max() - xs.min() + 1 == pytest.approx(0.5 * 360 / 10, abs=2)
+    assert ys.max() - ys.min() + 1 == pytest.approx(1.75 * 360 / 10, abs=3)
+    assert r.visible[0] == np.count_nonzero(r.ids == 0)
+    assert r.in_image[0] == pytest.approx(r.full[0])
+    assert r.visible[0] == pytest.approx(r.full[0], rel=0.1)
+
+
+def test_body_directly_behind_another_is_hidden_and_partly_behind_is_partly_hidden() -> None:
+    alone = view((10.0, 0.0)).visible[0]
+    hidden = view((5.0, 0.0), (10.0, 0.0))
+    assert hidden.visible[1] == 0
+    assert hidden.visible[0] > 0
+    partly = view((5.0, 0.0), (10.0, 0.4))
+    assert 0 < partly.visible[1] < alone
+    assert partly.in_image[1] == pytest.approx(view((10.0, 0.4)).in_image[0])
+
+
+def test_nearest_body_wins_regardless_of_input_order() -> None:
+    a = view((10.0, 0.0), (5.0, 0.0))
+    assert a.visible[0] == 0 and a.visible[1] > 0
+
+
+def test_bodies_outside_the_view_get_no_pixels() -> None:
+    r = view((5.0, 20.0), (5.0, -20.0), (-5.0, 0.0), (-0.5, 0.1), (np.nan, np.nan))
+    np.testing.assert_array_equal(r.visible, 0)
+    assert (r.ids == -1).all()
+
+
+def test_pixel_counts_shrink_with_distance() -> None:
+    counts = [view((d, 0.0)).visible[0] for d in (2.0, 4.0, 8.0, 16.0, 32.0)]
+    assert all(a > b for a, b in zip(counts[:-1], counts[1:], strict=True))
+    # far away the body is a 0.5 x 1.75 m rectangle: area = f^2 * 0.875 / d^2
+    assert counts[3] == pytest.approx(360**2 * 0.875 / 16**2, rel=0.15)
+
+
+def test_body_crossing_the_near_plane_is_clipped_not_dropped() -> None:
+    # right beside the camera, most of it behind the near plane
+    r = view((0.05, 0.3))
+    assert r.visible[0] > 1000
+    ys, xs = np.nonzero(r.ids == 0)
+    assert xs.min() > 320  # it is to the right
+    assert xs.max() == 639  # and runs off the image edge
+    assert r.in_image[0] < r.full[0]
+
+
+def test_camera_inside_a_body_does_not_draw_it() -> None:
+    r = view((0.1, 0.05), (5.0, 0.0))
+    assert r.visible[0] == 0
+    assert r.visible[1] > 0
+
+
+def test_truncation_at_the_image_border() -> None:
+    edge = 5.0 * math.tan(P.hfov / 2)
+    r = view((5.0, edge))  # the body's axis on the right image border: about half cut off
+    assert r.in_image[0] / r.full[0] == pytest.approx(0.5, abs=0.1)
+    assert r.visible[0] == pytest.approx(r.in_image[0], rel=0.1)
+
+
+# --- detector ---------------------------------------------------------------------------
+
+
+def test_detection_probability_falls_with_occlusion_truncation_and_size() -> None:
+    p = detection_probability(
+        np.array([5000, 2500, 2500, 150, 10]),
+        np.array([5000, 5000, 2500, 150, 10]),
+        np.array([5000, 5000, 5000, 150, 10]),
+        P,
+    )
+    assert p[0] > p[1] and p[0] > p[2] and p[0] > p[3]
+    assert p[4] == 0.0
+    assert p[0] == pytest.approx(P.p_detect_max, abs=1e-3)
+
+
+def test_image_randomness_depends_only_on_its_key() -> None:
+    a = image_uniforms(0, "ab" * 32, 5, 120, 3)
+    np.testing.assert_array_equal(a, image_uniforms(0, "ab" * 32, 5, 120, 3))
+    for other in (image_uniforms(1, "ab" * 32, 5, 120, 3),
+                  image_uniforms(0, "cd" * 32, 5, 120, 3),
+                  image_uniforms(0, "ab" * 32, 6, 120, 3),
+                  image_uniforms(0, "ab" * 32, 5, 130, 3)):
+        assert not np.array_equal(a, other)
+
+
+def crowd(n_peds: int = 12, n_frames: int = 14, seed: int = 3) -> RawTrajectories:
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(0, 12, (n_peds, 2))
+    ang = rng.uniform(-np.pi, np.pi, n_peds)
+    vel = 0.5 * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    xy = start[None] + np.arange(n_frames)[:, None, None] * vel[None]
+    xy[:3, 0] = np.nan  # someone arrives late
+    return make_traj(xy)
+
+
+def test_detections_do_not_depend_on_which_images_are_asked_or_their_order() -> None:
+    traj = crowd()
+    ego, row = np.meshgrid(np.arange(12), np.arange(14))
+    ego, row = ego.ravel(), row.ravel()
+    full = perceive_images(traj, ego, row, P, seed=7)
+    pick = np.array([40, 3, 100, 77, 5])
+    part = perceive_images(traj, ego[pick], row[pick], P, seed=7)
+    for j, q in enumerate(pick):
+        a = full.det_pair == q
+        b = part.det_pair == j
+        np.testing.assert_array_equal(full.det_ped[a], part.det_ped[b])
+        np.testing.assert_array_equal(full.det_xy[a], part.det_xy[b])
+    other_seed = perceive_images(traj, ego, row, P, seed=8)
+    assert not np.array_equal(full.det_xy, other_seed.det_xy)
+
+
+def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None:
+    params = dataclasses.replace(P, false_positive_rate=0.0)
+    n = 400
+    errs = {}
+    for d in (4.0, 16.0):
+        xy = np.zeros((n, 2, 2))
+        xy[:, 1] = [d, 0.0]  # a body d metres ahead of a camera looking along +x
+        xy[:, 0, 0] = np.arange(n) * 1e-6  # standing still (distinct frames only)
+        traj = make_traj(xy)
+        img = perceive_images(traj, np.zeros(n, int), np.arange(n), params, seed=1)
+        err = img.det_xy - [d, 0.0]
+        errs[d] = err.std(axis=0)
+        assert len(img.det_pair) > 0.8 * n
+    assert errs[16.0][0] > 2.5 * errs[4.0][0]  # depth (x) error grows with distance
+    assert errs[16.0][1] < 0.5 * errs[16.0][0]  # lateral error much smaller than depth error
+
+
+# --- tracker ----------------------------------------------------------------------------
+
+
+def test_batched_kalman_equals_filterpy_step_by_step() -> None:
+    dt = 0.4
+    model = kalman_model(dt, P)
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.F, kf.H, kf.Q, kf.R = model.F, model.H, model.Q, model.R
+    kf.x = np.array([1.0, 0.0, 2.0, 0.0])
+    kf.P = model.P0.copy()
+    x = kf.x[None].copy()
+    cov = model.P0[None].copy()
+    zs = [[1.5, 2.2], None, [2.6, 2.9], [3.1, 3.0], None, [4.4, 3.9]]
+    for z in zs:
+        kf.predict()
+        x, cov = kf_predict(x, cov, model)
+        if z is not None:
+            kf.update(np.array(z))
+            x, cov = kf_update(x, cov, np.array([z], dtype=np.float64), model)
+        np.testing.assert_allclose(x[0], kf.x, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(cov[0], kf.P, rtol=1e-10, atol=1e-12)
+
+
+def walkers_detections(steps: int = 8, windows: int = 1):
+    """Two walkers 4 m apart, walking along +x at 1.25 m/s, detected every step (window 0)."""
+    rows = []
+    for w in range(windows):
+        for k in range(steps):
+            for j, y in enumerate((0.0, 4.0)):
+                rows.append((w, k, 0.5 * k, y + 0.05 * (-1) ** k, j))
+    a = np.array(rows)
+    return a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:4], a[:, 4].astype(int)
+
+
+def test_two_separated_walkers_give_two_tracks_without_id_switch() -> None:
+    win, step, xy, who = walkers_detections(windows=3)
+    trk = track_windows(win, step, xy, np.zeros(len(win)), 3, 0.4, P)
+    assert len(trk.window) == 6
+    np.testing.assert_array_equal(np.bincount(trk.window), [2, 2, 2])
+    for m in range(len(trk.window)):
+        assert not np.isnan(trk.xy[m]).any()  # matched every step
+        ys = trk.xy[m, :, 1]
+        assert (np.abs(ys - ys[0]) < 1.0).all()  # stays on one walker
+        np.testing.assert_allclose(trk.xy[m, :, 0], 0.5 * np.arange(8), atol=0.2)
+    assert set(trk.track_id[trk.window == 1]) == {0, 1}
+
+
+def test_single_detection_is_not_a_confirmed_track() -> None:
+    xy = np.array([[1.0, 1.0]])
+    strict = track_windows(np.array([0]), np.array([3]), xy, np.zeros(1), 1, 0.4,
+                           dataclasses.replace(P, min_hits=2))
+    assert len(strict.window) == 0
+    loose = track_windows(np.array([0]), np.array([3]), xy, np.zeros(1), 1, 0.4,
+                          dataclasses.replace(P, min_hits=1))
+    assert len(loose.window) == 1
+    assert np.isnan(loose.xy[0, [0, 1, 2, 4, 5, 6, 7]]).all()
+    np.testing.assert_allclose(loose.xy[0, 3], [1.0, 1.0])
+
+
+def test_track_points_only_where_matched_and_death_after_max_age() -> None:
+    params = dataclasses.replace(P, max_age=1, min_hits=2)
+    # one walker detected at steps 0,1,2 then missing 3,4 (> max_age) then 5,6,7
+    steps = np.array([0, 1, 2, 5, 6, 7])
+    xy = np.stack([0.4 * steps, np.zeros(6)], axis=1)
+    trk = track_windows(np.zeros(6, int), steps, xy, np.zeros(6), 1, 0.4, params)
+    assert len(trk.window) == 2  # the gap kills the first track; a new one is born
+    valid = ~np.isnan(trk.xy[..., 0])
+    np.testing.assert_array_equal(valid[0], [1, 1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(valid[1], [0, 0, 0, 0, 0, 1, 1, 1])
+    # with a gap of one step (<= max_age) the track survives
+    steps = np.array([0, 1, 2, 4, 5])
+    xy = np.stack([0.4 * steps, np.zeros(5)], axis=1)
+    trk = track_windows(np.zeros(5, int), steps, xy, np.zeros(5), 1, 0.4, params)
+    assert len(trk.window) == 1
+    np.testing.assert_array_equal(~np.isnan(trk.xy[0, :, 0]), [1, 1, 1, 0, 1, 1, 0, 0])
+
+
+def test_crossing_candidates_are_resolved_by_max_iou() -> None:
+    # two tracks close together; the Hungarian must pick the better overall pairing
+    win = np.zeros(6, int)
+    step = np.array([0, 0, 1, 1, 2, 2])
+    xy = np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.05], [0.6, 0.05], [0.0, 0.1], [0.6, 0.1]])
+    trk = track_windows(win, step, xy, np.zeros(6), 1, 0.4, P)
+    assert len(trk.window) == 2
+    np.testing.assert_allclose(trk.xy[0, :3, 0], 0.0, atol=0.05)
+    np.testing.assert_allclose(trk.xy[1, :3, 0], 0.6, atol=0.05)
+
+
+# --- the whole window pipeline --------------------------------------------------------
+
+
+def test_perceive_windows_shapes_dedupe_and_visibility() -> None:
+    traj = crowd()
+    windows = np.array([[0, 0], [0, 2], [4, 1], [3, 6]], dtype=np.int64)
+    out = perceive_windows(traj, windows, P, seed=0)
+    assert out.ego_heading.shape == (4, 8)
+    assert out.vis_pixels.shape == (len(out.vis_window), 8)
+    assert out.trk_xy.shape == (len(out.trk_window), 8, 2)
+    assert (out.vis_ped != windows[out.vis_window, 0]).all()
+    # visibility equals a direct render of that frame
+    for v in range(0, len(out.vis_window), 7):
+        w, p = out.vis_window[v], out.vis_ped[v]
+        ego, start = windows[w]
+        for k in range(8):
+            row = start + k
+            others = traj.xy[row].copy()
+            others[ego] = np.nan
+            r = render_view(traj.xy[row, ego], out.ego_heading[w, k], others, P)
+            assert out.vis_pixels[v, k] == r.visible[p]
+    # windows 0 and 1 share frames 2..7: same detections there
+    a = (out.det_window == 0) & (out.det_step >= 2)
+    b = (out.det_window == 1) & (out.det_step <= 5)
+    np.testing.assert_array_equal(out.det_xy[a], out.det_xy[b])
+    np.testing.assert_array_equal(out.det_ped[a], out.det_ped[b])
+    # a window alone gives the same result as among others
+    alone = perceive_windows(traj, windows[2:3], P, seed=0)
+    np.testing.assert_array_equal(alone.trk_xy, out.trk_xy[out.trk_window == 2])
+
+
+def test_perceive_windows_rejects_windows_outside_the_file() -> None:
+    with pytest.raises(ValueError, match="start row"):
+        perceive_windows(crowd(), np.array([[0, 10]]), P, seed=0)
+
+
+def test_params_to_dict_is_json_and_complete() -> None:
+    d = P.to_dict()
+    assert json.loads(json.dumps(d)) == d
+    assert PerceptionParams(**d) == P
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        P.focal_px = 1.0  # type: ignore[misc]

@@ -1,0 +1,121 @@
+"""`t2fpv-bench run` on the command line: --json, the table, argument errors, the default
+dataset (built once from raw data into the cache, then reused and verified)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import test_runner_support as S
+
+from t2fpv_bench import cli
+from t2fpv_bench.errors import DatasetError
+from t2fpv_bench.runner import open_dataset
+
+SUP = "test_runner_support"
+
+
+@pytest.fixture(scope="module")
+def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return S.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
+
+
+def _args(ds: Path, out: Path, *extra: str) -> list[str]:
+    return ["run", "--imputer", "linear", "--predictor", f"{SUP}:TinyPredictor",
+            "--profile", "smoke", "--dataset", str(ds), "--out", str(out), "--no-progress",
+            *extra]
+
+
+def test_json_prints_exactly_the_record(tiny_ds, tmp_path, capsys):
+    rc = cli.main(_args(tiny_ds, tmp_path / "r", "--folds", "eth", "--json"))
+    assert rc == 0
+    out = capsys.readouterr().out
+    record = json.loads(out)  # one JSON object and nothing else
+    assert record == json.loads((tmp_path / "r" / "result.json").read_text())
+    assert list(record["folds"]) == ["eth"] and record["profile"]["name"] == "smoke"
+
+
+def test_table_lists_folds_and_average(tiny_ds, tmp_path, capsys):
+    rc = cli.main(_args(tiny_ds, tmp_path / "r", "--folds", "hotel", "zara2"))
+    assert rc == 0
+    out = capsys.readouterr().out
+    record = json.loads((tmp_path / "r" / "result.json").read_text())
+    lines = out.splitlines()
+    for fold in ("hotel", "zara2"):
+        row = next(ln for ln in lines if ln.startswith(fold))
+        assert f"{record['folds'][fold]['test']['min_ade']:.4f}" in row
+        assert f"{record['folds'][fold]['test']['min_fde']:.4f}" in row
+    avg = next(ln for ln in lines if ln.startswith("avg*"))
+    assert f"{record['average']['min_ade']:.4f}" in avg
+    assert "not all 5 folds" in out
+
+
+def test_cofe_corrector_option_and_name(tiny_ds, tmp_path, capsys):
+    rc = cli.main(_args(tiny_ds, tmp_path / "r", "--folds", "eth", "--corrector",
+                        f"{SUP}:TinyCorrector", "--json"))
+    assert rc == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["run"] == "linear-tinycorr-tiny-smoke-seed1"
+    assert record["plugins"]["corrector"]["origin"] == f"{SUP}:TinyCorrector"
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--cofe-mode", "e2e"], "--cofe-mode needs --cofe"),
+        (["--cofe", "--corrector", "other"], "contradict"),
+        (["--threads", "0"], "at least 1"),
+    ],
+)
+def test_argument_errors_are_one_line(tiny_ds, tmp_path, capsys, extra, needle):
+    rc = cli.main(_args(tiny_ds, tmp_path / "r", *extra))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and needle in err[0]
+    assert not (tmp_path / "r").exists()
+
+
+def test_unknown_plugin_is_one_line(tiny_ds, tmp_path, capsys):
+    rc = cli.main(["run", "--imputer", "linear", "--predictor", "no_such_predictor_xyz",
+                   "--dataset", str(tiny_ds), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no_such_predictor_xyz" in err[0]
+
+
+def test_default_dataset_is_built_once_cached_and_verified(tmp_path, monkeypatch):
+    import t2fpv_bench.dataset.build as build
+
+    raw = S.write_tiny_raw(tmp_path / "raw")
+    real = build.build_dataset
+    calls = []
+
+    def fake_build(raw_dir, out_dir, source="sim", seed=0, workers=1, progress=True):
+        calls.append((Path(raw_dir), source, seed))
+        # bev stands in for sim here: the cache logic is what is under test
+        return real(raw_dir, out_dir, source="bev", seed=seed, workers=workers,
+                    progress=False)
+
+    monkeypatch.setattr(build, "build_dataset", fake_build)
+    first = open_dataset(None, raw)
+    assert calls == [(raw, "sim", 0)]
+    assert first.root.parent == tmp_path / "cache" / "datasets"
+    second = open_dataset(None, raw)
+    assert len(calls) == 1 and second.content_hash == first.content_hash
+    # same raw data via $T2FPV_BENCH_RAW: the same cache entry
+    monkeypatch.setenv("T2FPV_BENCH_RAW", str(raw))
+    assert open_dataset(None, None).root == first.root and len(calls) == 1
+    # a corrupted cache entry is refused, naming the file
+    victim = first.root / "eth" / "test.npz"
+    victim.write_bytes(victim.read_bytes()[:-10])
+    with pytest.raises(DatasetError, match="eth/test.npz"):
+        open_dataset(None, raw)
+    # other raw data is another cache entry
+    changed = sorted((raw / "eth" / "test").glob("*.txt"))[0]
+    changed.write_text(changed.read_text() + "0\t99\t50.0\t50.0\n")
+    open_dataset(None, raw)
+    assert len(calls) == 2

@@ -1,0 +1,251 @@
+"""The benchmark runner: record contents, model selection, plugin failures, no ground truth at
+inference, the trainable-imputer stage and its cache, resume of finished folds, determinism."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import test_runner_support as S
+import torch
+
+from t2fpv_bench import cli
+from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.metrics import fold_average, history_error, min_ade_fde, summarize
+from t2fpv_bench.pipeline import impute_history, run_inference
+from t2fpv_bench.runner import RunConfig, RunError, run
+from t2fpv_bench.training import Profile, TrainingFailed
+from t2fpv_bench.training.checkpoint import load_checkpoint
+
+SUP = "test_runner_support"
+
+
+@pytest.fixture(scope="module")
+def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return S.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
+
+
+def _run(ds: Path, out: Path | None, predictor: str, **kw: object) -> dict:
+    cfg = RunConfig(imputer=kw.pop("imputer", "linear"), predictor=predictor, dataset=ds,
+                    out=out, profile=kw.pop("profile", "smoke"),
+                    folds=kw.pop("folds", ["eth"]), progress=False, **kw)
+    return run(cfg)
+
+
+def test_record_holds_provenance_profile_and_fold_numbers(tiny_ds, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rec = _run(tiny_ds, None, f"{SUP}:TinyPredictor", corrector=f"{SUP}:TinyCorrector",
+               folds=["eth", "hotel"])
+    run_dir = tmp_path / "runs" / "linear-tinycorr-tiny-smoke-seed1"
+    assert json.loads((run_dir / "result.json").read_text()) == json.loads(json.dumps(rec))
+    assert rec["schema_version"] == 1 and rec["status"] == "complete"
+    assert rec["profile"]["name"] == "smoke" and rec["profile"]["epochs"] == 2
+    assert rec["plugins"]["predictor"]["origin"] == f"{SUP}:TinyPredictor"
+    assert rec["plugins"]["imputer"]["name"] == "linear"
+    assert rec["plugin_config"]["corrector"] == {"mode": "faithful"}
+    ds = Dataset.open(tiny_ds)
+    assert rec["dataset"]["content_hash"] == ds.content_hash
+    assert rec["dataset"]["source"] == "bev"
+    t = rec["training"]
+    assert (t["optimizer"], t["weight_decay"], t["grad_clip_norm"], t["batch_scenes"]) == (
+        "AdamW", 0.01, 10.0, 32)
+    assert t["lr"] == S.TinyPredictor.default_lr  # the plugin's declared reference lr
+    assert rec["seed"] == 1 and rec["environment"]["threads"] == 1
+    assert set(rec["code"]) == {"package_version", "git_commit", "git_dirty"}
+    for fold in ("eth", "hotel"):
+        f = rec["folds"][fold]
+        test = ds.split(fold, "test")
+        assert f["num_agents"] == test.num_agents  # the test split is scored completely
+        assert len(f["training"]["epochs"]) == 2
+        logged = [e["val_score"] for e in f["training"]["epochs"]]
+        assert f["best_epoch"] == 1 + int(np.argmin(logged))
+        assert set(f["training"]["epochs"][0]["train_losses"]) == {
+            "corrector 'tinycorr'", "predictor 'tiny'"}
+        # the record's numbers are those of the stored predictions
+        with np.load(run_dir / f["predictions"], allow_pickle=False) as npz:
+            pred = npz["pred"]
+        assert pred.shape == (test.num_agents, 20, 12, 2)
+        ade, fde = min_ade_fde(pred, test.arrays["gt_fut"])
+        valid = test.arrays["valid"]
+        expect = summarize(ade, fde, test.arrays["is_ego"], 1 - valid.mean(axis=1))
+        assert f["test"] == json.loads(json.dumps(expect))
+        # history error before / after the corrector
+        assert f["history_error"]["imputed"] == history_error(
+            impute_history(test, _linear()), test.arrays["gt_hist"], valid)
+    assert rec["average"]["min_ade"] == fold_average(
+        {k: v["test"] for k, v in rec["folds"].items()})["min_ade"]
+    assert rec["average"]["all_folds"] is False
+
+
+def _linear():
+    from t2fpv_bench.imputers.linear import LinearImputer
+
+    return LinearImputer()
+
+
+def test_evaluate_reproduces_the_record(tiny_ds, tmp_path, capsys):
+    rec = _run(tiny_ds, tmp_path / "r", f"{SUP}:TinyPredictor", folds=["eth", "zara1"])
+    for fold in ("eth", "zara1"):
+        capsys.readouterr()
+        rc = cli.main(["evaluate", str(tmp_path / "r" / rec["folds"][fold]["predictions"]),
+                       "--dataset", str(tiny_ds), "--json"])
+        assert rc == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["folds"][fold] == rec["folds"][fold]["test"]
+
+
+def test_best_epoch_is_selected_and_tested(tiny_ds, tmp_path):
+    prof = Profile("sched4", epochs=4, max_train_batches=1, max_val_scenes=16,
+                   imputer_epochs=1, description="test")
+    rec = _run(tiny_ds, tmp_path / "r", f"{SUP}:ScheduledPredictor", profile=prof)
+    f = rec["folds"]["eth"]
+    scores = [e["val_score"] for e in f["training"]["epochs"]]
+    assert f["best_epoch"] == 2 and int(np.argmin(scores)) == 1  # offset 0.0 at epoch 2
+    assert rec["profile"]["name"] == "sched4"
+    # the test numbers are those of epoch 2's weights, not the last epoch's
+    ck = load_checkpoint(tmp_path / "r" / "checkpoints" / "eth.pt")
+    assert ck["epoch"] == 4
+    model = S.ScheduledPredictor()
+    model.load_state_dict(ck["best_state"]["predictor 'scheduled'"])
+    assert float(model.offset) == 0.0
+    test = Dataset.open(tiny_ds).split("eth", "test")
+    pred = run_inference(test, _linear(), model, k=20, seed=1)
+    ade, _ = min_ade_fde(pred, test.arrays["gt_fut"])
+    assert f["test"]["min_ade"] == float(ade.mean())
+    last = S.ScheduledPredictor()
+    last.load_state_dict(ck["modules"]["predictor 'scheduled'"])
+    assert float(last.offset) == 2.5
+
+
+def test_nan_loss_stops_with_plugin_fold_epoch_and_keeps_finished_folds(tiny_ds, tmp_path,
+                                                                        capsys):
+    S.NaNPredictor.calls = 0
+    S.NaNPredictor.fail_at = 4  # smoke: 1 batch x 2 epochs per fold -> hotel, epoch 2
+    out = tmp_path / "r"
+    rc = cli.main(["run", "--imputer", "linear", "--predictor", f"{SUP}:NaNPredictor",
+                   "--profile", "smoke", "--folds", "eth", "hotel", "zara1",
+                   "--dataset", str(tiny_ds), "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1, err
+    assert "predictor 'nanpred'" in err[0] and "non-finite loss" in err[0]
+    assert "fold hotel, epoch 2" in err[0]
+    rec = json.loads((out / "result.json").read_text())
+    assert rec["status"] == "failed" and "fold hotel, epoch 2" in rec["error"]
+    assert list(rec["folds"]) == ["eth"]
+    assert (out / "predictions" / "eth.npz").is_file()
+    assert not (out / "predictions" / "hotel.npz").exists()
+
+
+def test_raising_plugin_is_named(tiny_ds, tmp_path):
+    with pytest.raises(TrainingFailed) as info:
+        _run(tiny_ds, tmp_path / "r", f"{SUP}:RaisingPredictor")
+    msg = str(info.value)
+    assert "'raiser'" in msg and "boom in predict" in msg
+    assert "fold eth, epoch 1" in msg
+
+
+def test_no_ground_truth_reaches_a_plugin_at_inference(tiny_ds, tmp_path):
+    S.SPY_LOG.clear()
+    _run(tiny_ds, tmp_path / "r", f"{SUP}:SpyPredictor", imputer=f"{SUP}:SpyImputer",
+         corrector=f"{SUP}:SpyCorrector")
+    inference = [e for e in S.SPY_LOG if e[1] in ("impute", "correct", "predict")]
+    training = [e for e in S.SPY_LOG if e[1] == "loss"]
+    assert {e[0] for e in inference} == {"imputer", "corrector", "predictor"}
+    assert all(cls == "SceneBatch" and not leaked for _, _, cls, leaked in inference)
+    # the spy does see ground truth where it is allowed: in the training losses
+    assert {e[0] for e in training} == {"imputer", "corrector", "predictor"}
+    assert all(cls == "TrainingBatch" and leaked for _, _, cls, leaked in training)
+
+
+def test_trainable_imputer_stage_is_cached_across_predictors(tiny_ds, tmp_path):
+    S.TinyTrainableImputer.loss_calls = 0
+    imp = f"{SUP}:TinyTrainableImputer"
+    first = _run(tiny_ds, tmp_path / "a", f"{SUP}:TinyPredictor", imputer=imp)
+    calls = S.TinyTrainableImputer.loss_calls
+    stage = first["folds"]["eth"]["imputer_stage"]
+    assert calls == 2 and stage["cached"] is False  # smoke: 2 imputer epochs of 1 batch
+    assert len(stage["epochs"]) == 2 and stage["best_epoch"] in (1, 2)
+    assert (tmp_path / "cache" / "imputers" / stage["cache_key"] / "model.pt").is_file()
+    second = _run(tiny_ds, tmp_path / "b", f"{SUP}:ConstantVelocity", imputer=imp)
+    again = second["folds"]["eth"]["imputer_stage"]
+    assert S.TinyTrainableImputer.loss_calls == calls  # not trained again
+    assert again["cached"] is True and again["cache_key"] == stage["cache_key"]
+    assert (second["folds"]["eth"]["history_error"]
+            == first["folds"]["eth"]["history_error"])
+    # the trained imputer differs from the untrained one (the stage did something)
+    untrained = history_error(
+        impute_history(Dataset.open(tiny_ds).split("eth", "test"), S.TinyTrainableImputer()),
+        *[Dataset.open(tiny_ds).split("eth", "test").arrays[k] for k in ("gt_hist", "valid")])
+    assert first["folds"]["eth"]["history_error"]["imputed"]["missing"] != untrained["missing"]
+    # another seed is another cache entry
+    third = _run(tiny_ds, tmp_path / "c", f"{SUP}:ConstantVelocity", imputer=imp, seed=2)
+    assert third["folds"]["eth"]["imputer_stage"]["cached"] is False
+
+
+def test_non_trainable_predictor_is_only_tested(tiny_ds, tmp_path):
+    rec = _run(tiny_ds, tmp_path / "r", f"{SUP}:ConstantVelocity")
+    f = rec["folds"]["eth"]
+    assert f["best_epoch"] is None and f["training"] == {"trained": False}
+    assert not (tmp_path / "r" / "checkpoints").exists()
+    test = Dataset.open(tiny_ds).split("eth", "test")
+    hist = impute_history(test, _linear())
+    vel = hist[:, -1] - hist[:, -2]
+    fut = hist[:, -1, None] + vel[:, None] * np.arange(1, 13)[None, :, None]
+    ade = np.linalg.norm(fut - test.arrays["gt_fut"], axis=-1).mean(axis=1)
+    assert f["test"]["min_ade"] == pytest.approx(float(ade.mean()), rel=1e-6)
+
+
+def test_rerun_reuses_finished_folds_and_refuses_other_settings(tiny_ds, tmp_path):
+    out = tmp_path / "r"
+    first = _run(tiny_ds, out, f"{SUP}:TinyPredictor")
+    stamp = (out / "folds" / "eth.json").stat().st_mtime_ns
+    again = _run(tiny_ds, out, f"{SUP}:TinyPredictor", folds=["eth", "hotel"])
+    assert (out / "folds" / "eth.json").stat().st_mtime_ns == stamp
+    assert again["folds"]["eth"] == first["folds"]["eth"]
+    assert list(again["folds"]) == ["eth", "hotel"]
+    with pytest.raises(RunError, match="different settings"):
+        _run(tiny_ds, out, f"{SUP}:TinyPredictor", seed=3)
+
+
+def test_same_seed_same_numbers_other_seed_other_numbers(tiny_ds, tmp_path):
+    a = _run(tiny_ds, tmp_path / "a", f"{SUP}:TinyPredictor", corrector=f"{SUP}:TinyCorrector")
+    b = _run(tiny_ds, tmp_path / "b", f"{SUP}:TinyPredictor", corrector=f"{SUP}:TinyCorrector")
+    c = _run(tiny_ds, tmp_path / "c", f"{SUP}:TinyPredictor", corrector=f"{SUP}:TinyCorrector",
+             seed=2)
+    assert a["folds"]["eth"]["test"] == b["folds"]["eth"]["test"]
+    assert a["folds"]["eth"]["training"]["epochs"][1]["train_loss"] == (
+        b["folds"]["eth"]["training"]["epochs"][1]["train_loss"])
+    assert a["folds"]["eth"]["test"]["min_ade"] != c["folds"]["eth"]["test"]["min_ade"]
+    assert (tmp_path / "a" / "predictions" / "eth.npz").read_bytes() != b"" and np.array_equal(
+        np.load(tmp_path / "a" / "predictions" / "eth.npz")["pred"],
+        np.load(tmp_path / "b" / "predictions" / "eth.npz")["pred"])
+
+
+def test_e2e_mode_lets_predictor_gradient_reach_the_corrector(tiny_ds, tmp_path):
+    faithful = _run(tiny_ds, tmp_path / "f", f"{SUP}:TinyPredictor",
+                    corrector=f"{SUP}:TinyCorrector", corrector_options={"mode": "faithful"})
+    e2e = _run(tiny_ds, tmp_path / "e", f"{SUP}:TinyPredictor",
+               corrector=f"{SUP}:TinyCorrector", corrector_options={"mode": "e2e"})
+    assert e2e["run"] == "linear-tinycorr_e2e-tiny-smoke-seed1"
+    ck_f = load_checkpoint(tmp_path / "f" / "checkpoints" / "eth.pt")
+    ck_e = load_checkpoint(tmp_path / "e" / "checkpoints" / "eth.pt")
+    off_f = ck_f["modules"]["corrector 'tinycorr'"]["offset"]
+    off_e = ck_e["modules"]["corrector 'tinycorr'"]["offset"]
+    assert not torch.equal(off_f, off_e)
+    assert faithful["plugin_config"]["corrector"] == {"mode": "faithful"}
+
+
+def test_bad_fold_and_bad_corrector_option_are_clear(tiny_ds, tmp_path):
+    with pytest.raises(RunError, match="unknown fold"):
+        _run(tiny_ds, tmp_path / "r", f"{SUP}:TinyPredictor", folds=["mars"])
+    with pytest.raises(RunError, match="takes no option depth"):
+        _run(tiny_ds, tmp_path / "r", f"{SUP}:TinyPredictor",
+             corrector=f"{SUP}:TinyCorrector", corrector_options={"depth": 3})

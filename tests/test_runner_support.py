@@ -1,0 +1,305 @@
+"""Tiny plugins and a tiny dataset for the runner tests (imported by test_runner*.py and by the
+subprocesses those tests start, as ``test_runner_support:<Class>``).  Holds no tests itself."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from t2fpv_bench.api import Corrector, Imputer, Predictor
+from t2fpv_bench.batch import GroundTruthUnavailable, SceneBatch, TrainingBatch
+from t2fpv_bench.imputers.linear import linear_fill
+from t2fpv_bench.raw import FOLDS, SPLITS
+
+# ------------------------------------------------------------------------------ dataset
+
+_LOCATION_FILE = {"eth": "biwi_eth", "hotel": "biwi_hotel", "univ": "students001",
+                  "zara1": "crowds_zara01", "zara2": "crowds_zara02"}
+
+
+def write_tiny_raw(root: Path, peds: int = 8, frames: int = 40, seed: int = 0) -> Path:
+    """Write a tiny raw tree (one file per fold/split, smooth random walks)."""
+    rng = np.random.default_rng(seed)
+    for fi, fold in enumerate(FOLDS):
+        for si, split in enumerate(SPLITS):
+            d = root / fold / split
+            d.mkdir(parents=True, exist_ok=True)
+            rows = []
+            for p in range(peds):
+                start = rng.normal(size=2) * 3
+                vel = rng.normal(size=2) * 0.4
+                acc = rng.normal(size=2) * 0.02
+                for t in range(frames):
+                    xy = start + vel * t + acc * t * t
+                    rows.append(f"{t * 10}\t{p + 1}\t{xy[0]:.3f}\t{xy[1]:.3f}")
+            name = _LOCATION_FILE[FOLDS[(fi + si) % len(FOLDS)]]
+            (d / f"{name}_{split}.txt").write_text("\n".join(rows) + "\n")
+    return root
+
+
+def build_tiny_dataset(tmp: Path) -> Path:
+    """A tiny complete dataset: the ``bev`` build of a tiny raw tree, then every detection row
+    loses a seeded selection of observed points (NaN, valid False; >= 3 kept), so imputers and
+    correctors have work.  Manifest hashes are rewritten with the dataset package's helpers."""
+    from t2fpv_bench.dataset.build import build_dataset
+    from t2fpv_bench.dataset.format import MANIFEST, canonical_hash
+    from t2fpv_bench.dataset.npzio import read_npz, write_npz
+    from t2fpv_bench.raw import sha256_file
+
+    raw = write_tiny_raw(tmp / "raw")
+    out = build_dataset(raw, tmp / "dataset", source="bev", seed=0, progress=False)
+    manifest = json.loads((out / MANIFEST).read_text())
+    rng = np.random.default_rng(5)
+    for rel in sorted(manifest["files"]):
+        arrays = read_npz(out / rel)
+        valid = arrays["valid"].copy()
+        det = ~arrays["is_ego"]
+        drop = (rng.random(valid.shape) < 0.35) & det[:, None]
+        drop[:, [0, 4, 7]] = False  # keep >= 3 points per track
+        valid &= ~drop
+        obs = arrays["obs"].copy()
+        obs[~valid] = np.nan
+        heading = arrays["heading"].copy()
+        heading[~valid] = np.nan
+        arrays.update(valid=valid, obs=obs, heading=heading)
+        write_npz(out / rel, arrays)
+        manifest["files"][rel] = sha256_file(out / rel)
+    manifest["content_hash"] = canonical_hash(manifest["files"])
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    return out
+
+
+# ------------------------------------------------------------------------------ plugins
+
+
+def _last_velocity(history: torch.Tensor) -> torch.Tensor:
+    return history[:, -1] - history[:, -2]
+
+
+class TinyPredictor(Predictor, torch.nn.Module):
+    """Constant velocity, scaled per future step by learned gains, plus seeded noise."""
+
+    name: ClassVar[str] = "tiny"
+    version: ClassVar[str] = "1"
+    default_lr: ClassVar[float] = 0.05
+
+    def __init__(self, noise: float = 0.1) -> None:
+        torch.nn.Module.__init__(self)
+        self.noise = noise
+        self.gain = torch.nn.Parameter(torch.rand(12) * 0.5 + 0.75)
+        self.shift = torch.nn.Parameter(torch.zeros(12, 2))
+
+    def _mean(self, history: torch.Tensor) -> torch.Tensor:
+        steps = torch.arange(1, 13, dtype=history.dtype)
+        vel = _last_velocity(history)
+        return (history[:, -1, None] + vel[:, None] * (steps * self.gain)[None, :, None]
+                + self.shift[None])
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> torch.Tensor:
+        self._before_loss(batch)
+        return (self._mean(history) - batch.gt_fut).norm(dim=-1).mean()
+
+    def _before_loss(self, batch: TrainingBatch) -> None:
+        """Hook for the instrumented subclasses."""
+
+    def predict(self, batch: SceneBatch, history: torch.Tensor, k: int = 20,
+                seed: int = 0) -> torch.Tensor:
+        gen = torch.Generator().manual_seed(int(seed))
+        mean = self._mean(history)
+        noise = torch.randn((mean.shape[0], k, 12, 2), generator=gen) * self.noise
+        return mean[:, None] + noise
+
+
+class SlowPredictor(TinyPredictor):
+    """TinyPredictor whose every loss call sleeps ``$T2FPV_TEST_SLEEP`` seconds and appends a
+    line to ``$T2FPV_TEST_CALLS`` (when set), so a test can kill it mid-run and count calls."""
+
+    name: ClassVar[str] = "slow"
+
+    def _before_loss(self, batch: TrainingBatch) -> None:
+        log = os.environ.get("T2FPV_TEST_CALLS")
+        if log:
+            with open(log, "a") as fh:
+                fh.write("loss\n")
+        time.sleep(float(os.environ.get("T2FPV_TEST_SLEEP", "0")))
+
+
+class NaNPredictor(TinyPredictor):
+    """TinyPredictor whose loss turns NaN from its ``fail_at``-th call on (counted per class)."""
+
+    name: ClassVar[str] = "nanpred"
+    calls: ClassVar[int] = 0
+    fail_at: ClassVar[int] = 4
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> torch.Tensor:
+        type(self).calls += 1
+        out = super().loss(batch, history)
+        return out * float("nan") if type(self).calls >= type(self).fail_at else out
+
+
+class RaisingPredictor(TinyPredictor):
+    """TinyPredictor whose predict() raises (at validation)."""
+
+    name: ClassVar[str] = "raiser"
+
+    def predict(self, batch: SceneBatch, history: torch.Tensor, k: int = 20,
+                seed: int = 0) -> torch.Tensor:
+        raise RuntimeError("boom in predict")
+
+
+class ScheduledPredictor(TinyPredictor):
+    """TinyPredictor whose prediction shift is set per epoch by ``on_epoch_start`` (a buffer,
+    so it is part of the saved state): validation is best at epoch 2 (0-based 1)."""
+
+    name: ClassVar[str] = "scheduled"
+    SHIFTS: ClassVar[tuple[float, ...]] = (3.0, 0.0, 1.5, 2.5)
+
+    def __init__(self, noise: float = 0.1) -> None:
+        super().__init__(noise)
+        self.register_buffer("offset", torch.zeros(()))
+        with torch.no_grad():
+            self.gain.fill_(1.0)
+
+    def on_epoch_start(self, epoch: int) -> None:
+        self.offset.fill_(self.SHIFTS[epoch % len(self.SHIFTS)])
+
+    def _mean(self, history: torch.Tensor) -> torch.Tensor:
+        steps = torch.arange(1, 13, dtype=history.dtype)
+        vel = _last_velocity(history)
+        return history[:, -1, None] + vel[:, None] * steps[None, :, None] + self.offset
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> torch.Tensor:
+        return (self.shift ** 2).sum() + 0.0 * self.gain.sum()
+
+
+class ConstantVelocity(Predictor):
+    """Non-trainable numpy predictor: K copies of the constant-velocity future."""
+
+    name: ClassVar[str] = "cvtest"
+    version: ClassVar[str] = "1"
+
+    def predict(self, batch: SceneBatch, history: np.ndarray, k: int = 20,
+                seed: int = 0) -> np.ndarray:
+        history = np.asarray(history)
+        vel = history[:, -1] - history[:, -2]
+        fut = history[:, -1, None] + vel[:, None] * np.arange(1, 13)[None, :, None]
+        return np.repeat(fut[:, None], k, axis=1)
+
+
+class TinyCorrector(Corrector, torch.nn.Module):
+    """Adds a learned per-step offset to missing detection points; trained on GT history."""
+
+    name: ClassVar[str] = "tinycorr"
+    version: ClassVar[str] = "1"
+    keeps_observed: ClassVar[bool] = True
+    keeps_ego: ClassVar[bool] = True
+
+    def __init__(self, mode: str = "faithful") -> None:
+        torch.nn.Module.__init__(self)
+        self.mode = mode
+        self.offset = torch.nn.Parameter(torch.zeros(8, 2))
+
+    def correct(self, batch: SceneBatch, history: torch.Tensor) -> torch.Tensor:
+        mask = (~batch.valid & ~batch.is_ego[:, None]).to(history.dtype)[..., None]
+        return history + mask * self.offset[None]
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> tuple[Any, Any]:
+        out = self.correct(batch, history)
+        loss = (out - batch.gt_hist).norm(dim=-1).mean()
+        return loss, (out.detach() if self.mode == "faithful" else out)
+
+
+class TinyTrainableImputer(Imputer, torch.nn.Module):
+    """Linear fill plus a learned per-step offset on missing points (a trainable imputer)."""
+
+    name: ClassVar[str] = "tinyimp"
+    version: ClassVar[str] = "1"
+    default_epochs: ClassVar[int] = 3
+    default_lr: ClassVar[float] = 0.05
+    loss_calls: ClassVar[int] = 0
+
+    def __init__(self) -> None:
+        torch.nn.Module.__init__(self)
+        self.offset = torch.nn.Parameter(torch.zeros(8, 2))
+
+    def impute(self, batch: SceneBatch) -> torch.Tensor:
+        return self._fill(batch)
+
+    def _fill(self, batch: SceneBatch) -> torch.Tensor:
+        filled = linear_fill(batch)
+        mask = (~batch.valid).to(filled.dtype)[..., None]
+        return filled + mask * self.offset[None]
+
+    def loss(self, batch: TrainingBatch) -> torch.Tensor:
+        type(self).loss_calls += 1
+        return (self._fill(batch) - batch.gt_hist).norm(dim=-1).mean()
+
+
+# ------------------------------------------------------------------------------ spies
+
+#: (plugin, method, batch class name, whether ground truth could be read)
+SPY_LOG: list[tuple[str, str, str, bool]] = []
+
+
+def _spy(who: str, method: str, batch: Any) -> None:
+    try:
+        batch.gt_fut  # noqa: B018 - the point is to try
+        batch.gt_hist  # noqa: B018
+        leaked = True
+    except GroundTruthUnavailable:
+        leaked = False
+    except AttributeError:
+        leaked = False
+    SPY_LOG.append((who, method, type(batch).__name__, leaked))
+
+
+class SpyImputer(TinyTrainableImputer):
+    """Trainable imputer that logs what every call receives."""
+
+    name: ClassVar[str] = "spyimp"
+
+    def impute(self, batch: SceneBatch) -> torch.Tensor:
+        _spy("imputer", "impute", batch)
+        return super().impute(batch)
+
+    def postprocess(self, history: Any) -> Any:
+        return history
+
+    def loss(self, batch: TrainingBatch) -> torch.Tensor:
+        _spy("imputer", "loss", batch)
+        return super().loss(batch)
+
+
+class SpyCorrector(TinyCorrector):
+    """Corrector that logs what every call receives."""
+
+    name: ClassVar[str] = "spycorr"
+
+    def correct(self, batch: SceneBatch, history: torch.Tensor) -> torch.Tensor:
+        _spy("corrector", "correct", batch)
+        return super().correct(batch, history)
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> tuple[Any, Any]:
+        _spy("corrector", "loss", batch)
+        out = TinyCorrector.correct(self, batch, history)
+        return (out - batch.gt_hist).norm(dim=-1).mean(), out.detach()
+
+
+class SpyPredictor(TinyPredictor):
+    """Predictor that logs what every call receives."""
+
+    name: ClassVar[str] = "spypred"
+
+    def predict(self, batch: SceneBatch, history: torch.Tensor, k: int = 20,
+                seed: int = 0) -> torch.Tensor:
+        _spy("predictor", "predict", batch)
+        return super().predict(batch, history, k, seed)
+
+    def _before_loss(self, batch: TrainingBatch) -> None:
+        _spy("predictor", "loss", batch)
