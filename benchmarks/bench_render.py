@@ -7,8 +7,6 @@ Run: ``python -m pytest benchmarks/bench_render.py --benchmark-only``.
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import numpy as np
 
@@ -57,12 +55,10 @@ def test_perceive_windows_throughput(benchmark) -> None:
     ego, st = np.meshgrid(np.arange(n_peds), starts)
     windows = np.stack([ego.ravel(), st.ravel()], axis=1).astype(np.int64)
     params = PerceptionParams()
-    t0 = time.perf_counter()
     out = benchmark.pedantic(perceive_windows, args=(traj, windows, params, 0), rounds=3,
                              iterations=1)
     assert out.ego_heading.shape == (len(windows), 8)
     assert len(out.trk_window) > 0
     rate = len(windows) / benchmark.stats.stats.median
     benchmark.extra_info["windows_per_s"] = rate
-    assert time.perf_counter() - t0 > 0
     assert rate >= MIN_WINDOWS_PER_S

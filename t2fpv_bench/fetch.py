@@ -10,6 +10,7 @@ skipped (resume); failed connections are retried.
 from __future__ import annotations
 
 import hashlib
+import http.client
 import os
 import sys
 import time
@@ -215,7 +216,7 @@ def _download(url: str, tmp: Path, expected_bytes: int, on_bytes: Callable[[int]
             h.update(chunk)
             got += len(chunk)
             on_bytes(len(chunk))
-    if got != expected_bytes:
+    if got < expected_bytes:
         raise OSError(f"connection ended after {got} of {expected_bytes} bytes")
     return h.hexdigest()
 
@@ -265,7 +266,7 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
 
                 try:
                     digest = _download(f"{base}/{p}", tmp, size, on_bytes, timeout)
-                except (OSError, urllib.error.URLError) as exc:
+                except (OSError, urllib.error.URLError, http.client.HTTPException) as exc:
                     bar.update(-counted)
                     tmp.unlink(missing_ok=True)
                     if attempt == retries:

@@ -77,10 +77,11 @@ def gru_gates(gi: Tensor, h: Tensor, weight_hh: Tensor, bias_hh: Tensor) -> Tens
     Same gate layout (r, z, n) and arithmetic as ``torch.nn.GRUCell``.
     """
     gh = torch.nn.functional.linear(h, weight_hh, bias_hh)
-    n_h = h.shape[-1]
-    rz = torch.sigmoid(gi[..., : 2 * n_h] + gh[..., : 2 * n_h])
-    r, z = rz[..., :n_h], rz[..., n_h:]
-    n = torch.tanh(gi[..., 2 * n_h :] + r * gh[..., 2 * n_h :])
+    i_r, i_z, i_n = gi.chunk(3, dim=-1)
+    h_r, h_z, h_n = gh.chunk(3, dim=-1)
+    r = torch.sigmoid(i_r + h_r)
+    z = torch.sigmoid(i_z + h_z)
+    n = torch.tanh(i_n + r * h_n)
     return n + z * (h - n)
 
 

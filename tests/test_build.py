@@ -227,3 +227,17 @@ def test_cli_build_and_stats_json(tiny_raw, tmp_path, capsys):
     assert "paper" in text and "24,334" in text
     assert main(["build", "--raw", str(tiny_raw), "--out", str(out), "--source", "bev"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_cli_sim_tracking_windows_option(tiny_raw, tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["build", "--raw", str(tiny_raw), "--out", str(out), "--tracking-windows", "2",
+                 "--workers", "1", "--json"]) == 0
+    capsys.readouterr()
+    ds = Dataset.open(out)
+    assert ds.manifest["params"]["tracking_eval"]["windows_per_split"] == 2
+    for fold in FOLDS:
+        for split in SPLITS:
+            assert ds.stats[fold][split]["tracking_eval_windows"] <= 2
+    assert main(["stats", str(out)]) == 0
+    assert "mota" in capsys.readouterr().out

@@ -26,8 +26,8 @@ def test_full_bev_counts_and_card(full_bev):
             s = stats[fold][split]
             assert s["det_hist_ade"] == 0.0 and s["fpv_error_rate"] == 0.0
     # train/val: a 15 % subsample (whole windows, so a little above the target)
-    assert stats["eth"]["train"]["num_ego"] == 4489
-    assert stats["eth"]["val"]["num_ego"] == 811
+    assert stats["eth"]["train"]["num_ego"] == 4497
+    assert stats["eth"]["val"]["num_ego"] == 816
     sd = full_bev.split("univ", "test")
     assert sorted(set(sd.arrays["raw_files"].tolist())) == ["univ/test/students001.txt",
                                                            "univ/test/students003.txt"]

@@ -40,5 +40,13 @@ def test_balanced_windows_takes_whole_windows_until_quota():
     assert not np.array_equal(keep, balanced_windows(loc, agents, fraction=0.15, seed=2))
 
 
+def test_window_that_reaches_the_share_exactly_is_followed_by_one_more():
+    # the reference keeps a window while (share - taken) >= 0
+    loc = np.array(["hotel"] * 10 + ["zara"] * 10)
+    agents = np.ones(20, dtype=np.int64)
+    keep = balanced_windows(loc, agents, fraction=0.2, seed=1)  # target 4: 2 per location
+    assert (keep < 10).sum() == 3 and (keep >= 10).sum() == 3
+
+
 def test_empty():
     assert balanced_windows(np.array([]), np.array([])).size == 0

@@ -12,7 +12,7 @@ from filterpy.kalman import KalmanFilter
 
 from t2fpv_bench.perception import PerceptionParams, perceive_images, perceive_windows
 from t2fpv_bench.perception.camera import headings, project, to_camera, to_world
-from t2fpv_bench.perception.detector import detection_probability, image_uniforms
+from t2fpv_bench.perception.detector import detection_probability, image_uniforms, pair_normal
 from t2fpv_bench.perception.params import step_seconds
 from t2fpv_bench.perception.render import render_view
 from t2fpv_bench.perception.tracker import kalman_model, kf_predict, kf_update, track_windows
@@ -194,7 +194,7 @@ def test_detections_do_not_depend_on_which_images_are_asked_or_their_order() -> 
 
 
 def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None:
-    params = dataclasses.replace(P, false_positive_rate=0.0)
+    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=0.0)
     n = 400
     errs = {}
     for d in (4.0, 16.0):
@@ -208,6 +208,27 @@ def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None
         assert len(img.det_pair) > 0.8 * n
     assert errs[16.0][0] > 2.5 * errs[4.0][0]  # depth (x) error grows with distance
     assert errs[16.0][1] < 0.5 * errs[16.0][0]  # lateral error much smaller than depth error
+
+
+def test_depth_bias_is_kept_per_ego_and_pedestrian() -> None:
+    z = pair_normal(0, "ab" * 32, np.repeat(np.arange(200), 200), np.tile(np.arange(200), 200))
+    assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
+    np.testing.assert_array_equal(
+        pair_normal(0, "ab" * 32, np.array([3, 9]), np.array([4, 1])),
+        pair_normal(0, "ab" * 32, np.array([9, 3]), np.array([1, 4]))[::-1],
+    )
+    assert pair_normal(1, "ab" * 32, np.array([3]), np.array([4])) != pair_normal(
+        0, "ab" * 32, np.array([3]), np.array([4]))
+    # with all of the depth variance in the bias, one ego sees one pedestrian at a fixed offset
+    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=1.0,
+                                 lateral_sigma0=0.0, lateral_sigma_rel=0.0)
+    n = 50
+    xy = np.zeros((n, 2, 2))
+    xy[:, 1] = [8.0, 0.0]
+    img = perceive_images(make_traj(xy), np.zeros(n, int), np.arange(n), params, seed=1)
+    assert len(img.det_pair) > 20
+    np.testing.assert_allclose(img.det_xy, np.broadcast_to(img.det_xy[0], img.det_xy.shape),
+                               atol=1e-9)
 
 
 # --- tracker ----------------------------------------------------------------------------
@@ -340,3 +361,18 @@ def test_params_to_dict_is_json_and_complete() -> None:
     assert PerceptionParams(**d) == P
     with pytest.raises(dataclasses.FrozenInstanceError):
         P.focal_px = 1.0  # type: ignore[misc]
+
+
+def test_perceive_windows_does_not_depend_on_window_order() -> None:
+    traj = crowd()
+    windows = np.array([[0, 0], [5, 3], [2, 6], [7, 1], [11, 4]], dtype=np.int64)
+    perm = np.array([3, 0, 4, 2, 1])
+    a = perceive_windows(traj, windows, P, seed=2)
+    b = perceive_windows(traj, windows[perm], P, seed=2)
+    np.testing.assert_array_equal(a.ego_heading[perm], b.ego_heading)
+    for j, w in enumerate(perm):
+        np.testing.assert_array_equal(a.trk_xy[a.trk_window == w], b.trk_xy[b.trk_window == j])
+        np.testing.assert_array_equal(a.trk_id[a.trk_window == w], b.trk_id[b.trk_window == j])
+        np.testing.assert_array_equal(a.vis_pixels[a.vis_window == w],
+                                      b.vis_pixels[b.vis_window == j])
+        np.testing.assert_array_equal(a.det_xy[a.det_window == w], b.det_xy[b.det_window == j])

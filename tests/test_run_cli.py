@@ -119,3 +119,24 @@ def test_default_dataset_is_built_once_cached_and_verified(tmp_path, monkeypatch
     changed.write_text(changed.read_text() + "0\t99\t50.0\t50.0\n")
     open_dataset(None, raw)
     assert len(calls) == 2
+
+
+def test_sgnet_with_cofe_e2e_runs_end_to_end(tmp_path, capsys):
+    tiny_ds = S.build_tiny_dataset(tmp_path / "small", peds=4, frames=30)
+    rc = cli.main(["run", "--imputer", "linear", "--predictor", "sgnet", "--cofe",
+                   "--cofe-mode", "e2e", "--profile", "smoke", "--folds", "zara1",
+                   "--dataset", str(tiny_ds), "--out", str(tmp_path / "r"), "--no-progress",
+                   "--json"])
+    assert rc == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["run"] == "linear-cofe_e2e-sgnet-smoke-seed1"
+    assert record["plugin_config"]["corrector"]["mode"] == "e2e"
+    assert record["plugins"]["predictor"]["name"] == "sgnet"
+    fold = record["folds"]["zara1"]
+    assert set(fold["training"]["epochs"][0]["train_losses"]) == {
+        "corrector 'cofe'", "predictor 'sgnet'"}
+    assert record["training"]["lr"] == 1e-4
+    rc = cli.main(["evaluate", str(tmp_path / "r" / fold["predictions"]), "--dataset",
+                   str(tiny_ds), "--json"])
+    assert rc == 0
+    assert json.loads(capsys.readouterr().out)["folds"]["zara1"] == fold["test"]

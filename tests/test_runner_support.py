@@ -43,7 +43,7 @@ def write_tiny_raw(root: Path, peds: int = 8, frames: int = 40, seed: int = 0) -
     return root
 
 
-def build_tiny_dataset(tmp: Path) -> Path:
+def build_tiny_dataset(tmp: Path, peds: int = 8, frames: int = 40) -> Path:
     """A tiny complete dataset: the ``bev`` build of a tiny raw tree, then every detection row
     loses a seeded selection of observed points (NaN, valid False; >= 3 kept), so imputers and
     correctors have work.  Manifest hashes are rewritten with the dataset package's helpers."""
@@ -52,7 +52,7 @@ def build_tiny_dataset(tmp: Path) -> Path:
     from t2fpv_bench.dataset.npzio import read_npz, write_npz
     from t2fpv_bench.raw import sha256_file
 
-    raw = write_tiny_raw(tmp / "raw")
+    raw = write_tiny_raw(tmp / "raw", peds=peds, frames=frames)
     out = build_dataset(raw, tmp / "dataset", source="bev", seed=0, progress=False)
     manifest = json.loads((out / MANIFEST).read_text())
     rng = np.random.default_rng(5)

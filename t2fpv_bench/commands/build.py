@@ -18,6 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="perception source: sim (simulated FPV, default) or bev (top-down)")
     p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--tracking-windows", type=int, default=None, metavar="N",
+                   help="sim: windows per fold/split on which the tracker is scored "
+                        "(default 200)")
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
@@ -32,10 +35,13 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise BenchError(f"--workers {args.workers}: expected a positive number")
+    if args.tracking_windows is not None and args.tracking_windows < 0:
+        raise BenchError(f"--tracking-windows {args.tracking_windows}: expected 0 or more")
     raw = resolve_raw_dir(args.raw)
+    extra = {} if args.tracking_windows is None else {"tracking_windows": args.tracking_windows}
     t0 = time.perf_counter()
     out = build_dataset(raw, args.out, source=args.source, seed=args.seed, workers=args.workers,
-                        progress=True, overwrite=args.force)
+                        progress=True, overwrite=args.force, **extra)
     seconds = time.perf_counter() - t0
     ds = Dataset.open(out)
     if args.json:

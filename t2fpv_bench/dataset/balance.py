@@ -4,8 +4,10 @@ Locations: ``eth`` (biwi_eth), ``hotel`` (biwi_hotel), ``univ`` (students* and u
 ``zara`` (crowds_zara* files).  The windows of a split are shuffled with seed 1; the target
 ``floor(fraction x total agents)`` is split evenly over the locations present, the smallest
 location first, each taking at most what it has, the remainder going to the larger ones.  A
-location takes whole windows in shuffled order until it reaches its share.  "Agents" are the egos
-of a window (the pedestrians with all 20 frames), counted before perception.
+location takes whole windows in shuffled order while the agents taken so far do not exceed its
+share (the reference keeps a window while ``share - taken >= 0``, so it overshoots by up to one
+window).  "Agents" are the egos of a window (the pedestrians with all 20 frames), counted before
+perception, as in the reference.
 """
 
 from __future__ import annotations
@@ -71,5 +73,5 @@ def balanced_windows(window_location: np.ndarray, window_agents: np.ndarray,
     for name, quota in quotas.items():
         idx = perm[loc[perm] == name]  # this location's windows in shuffled order
         before = np.cumsum(agents[idx]) - agents[idx]  # agents taken before each window
-        keep[idx[before < quota]] = True
+        keep[idx[before <= quota]] = True
     return np.nonzero(keep)[0].astype(np.int64)

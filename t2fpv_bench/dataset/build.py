@@ -99,14 +99,58 @@ class _SplitPlan:
     names: list[str]  # raw file names, natural order
     contents: list[str]  # sha256 per file
     rows: list[np.ndarray]  # per file: selected rows of the content's windows
+    eval_rows: list[np.ndarray]  # per file: the rows the tracker is scored on (sim)
 
 
-def _default_params(source: str, params: Any) -> Any:
+def _default_params(params: Any) -> Any:
     if params is not None:
         return params
     from t2fpv_bench.perception.params import PerceptionParams
 
     return PerceptionParams()
+
+
+def _select_windows(split: str, names: list[str], files: list[_Content]) -> list[np.ndarray]:
+    """Return, per file of a split, the rows of its ego windows the split keeps (test: all;
+    train/val: the location-balanced subsample of whole windows), and mark them needed."""
+    w_loc: list[str] = []
+    w_agents, w_file, w_start = [], [], []
+    for i, (name, c) in enumerate(zip(names, files, strict=True)):
+        starts, n_ego = np.unique(c.windows[:, 1], return_counts=True)
+        w_loc += [balance.location_of(name)] * len(starts)
+        w_agents.append(n_ego)
+        w_file.append(np.full(len(starts), i))
+        w_start.append(starts)
+    file_of = np.concatenate(w_file)
+    start_of = np.concatenate(w_start)
+    if split == "test":
+        keep = np.arange(len(file_of))
+    else:
+        keep = balance.balanced_windows(np.array(w_loc), np.concatenate(w_agents))
+    rows = []
+    for i, c in enumerate(files):
+        sel = np.nonzero(np.isin(c.windows[:, 1], start_of[keep[file_of[keep] == i]]))[0]
+        c.needed[sel] = True
+        rows.append(sel)
+    return rows
+
+
+def _mark_evaluated(rows: list[np.ndarray], files: list[_Content],
+                    eval_windows: int) -> list[np.ndarray]:
+    """Pick and mark the split's tracker-evaluation subsample: ``eval_windows`` scenes evenly
+    spaced over its canonical scene order (all when fewer); return the picked rows per file."""
+    total = sum(len(r) for r in rows)
+    if not total or eval_windows <= 0:
+        return [np.zeros(0, np.int64) for _ in rows]
+    pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(np.int64))
+    out = []
+    offset = 0
+    for c, r in zip(files, rows, strict=True):
+        local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
+        c.evaluate[r[local]] = True
+        out.append(r[local])
+        offset += len(r)
+    return out
 
 
 def _plan(raw_dir: Path, eval_windows: int
@@ -128,40 +172,9 @@ def _plan(raw_dir: Path, eval_windows: int
                 names.append(name)
                 shas.append(traj.sha256)
                 raw_hashes[name] = traj.sha256
-            # windows (unique starts) of the split, in canonical order
-            w_loc: list[str] = []
-            w_agents: list[np.ndarray] = []
-            w_file: list[np.ndarray] = []
-            w_start: list[np.ndarray] = []
-            for i, (name, sha) in enumerate(zip(names, shas, strict=True)):
-                starts, n_ego = np.unique(contents[sha].windows[:, 1], return_counts=True)
-                w_loc += [balance.location_of(name)] * len(starts)
-                w_agents.append(n_ego)
-                w_file.append(np.full(len(starts), i))
-                w_start.append(starts)
-            file_of = np.concatenate(w_file)
-            start_of = np.concatenate(w_start)
-            if split == "test":
-                keep = np.arange(len(file_of))
-            else:
-                keep = balance.balanced_windows(np.array(w_loc), np.concatenate(w_agents))
-            rows = []
-            for i, sha in enumerate(shas):
-                starts = start_of[keep[file_of[keep] == i]]
-                c = contents[sha]
-                sel = np.nonzero(np.isin(c.windows[:, 1], starts))[0]
-                c.needed[sel] = True
-                rows.append(sel)
-            # deterministic tracker-evaluation subsample: evenly spaced over the split's scenes
-            total = sum(len(r) for r in rows)
-            pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round()
-                             .astype(np.int64)) if total else np.zeros(0, np.int64)
-            offset = 0
-            for sha, r in zip(shas, rows, strict=True):
-                local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
-                contents[sha].evaluate[r[local]] = True
-                offset += len(r)
-            plans.append(_SplitPlan(fold, split, names, shas, rows))
+            rows = _select_windows(split, names, [contents[sha] for sha in shas])
+            picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows)
+            plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
     return contents, plans, raw_hashes
 
 
@@ -189,11 +202,17 @@ def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[tuple[Sce
                 results[i] = _run_unit(unit)
                 bar.update(1)
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            pool = ProcessPoolExecutor(max_workers=workers)
+            try:
                 futures = {pool.submit(_run_unit, u): i for i, u in enumerate(units)}
                 for fut in as_completed(futures):
                     results[futures[fut]] = fut.result()
                     bar.update(1)
+            except BaseException:
+                # failure or Ctrl-C: drop the queued units instead of running them to the end
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
     finally:
         bar.close()
     return results
@@ -231,10 +250,10 @@ def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
     return arrays
 
 
-def _tracking_stats(plan: _SplitPlan, counts: dict[str, dict[int, np.ndarray]],
-                    contents: dict[str, _Content]) -> dict[str, Any]:
-    rows = [counts[sha][int(r)] for sha, sel in zip(plan.contents, plan.rows, strict=True)
-            for r in sel[contents[sha].evaluate[sel]]]
+def _tracking_stats(plan: _SplitPlan, counts: dict[str, dict[int, np.ndarray]]
+                    ) -> dict[str, Any]:
+    rows = [counts[sha][int(r)] for sha, picked in zip(plan.contents, plan.eval_rows, strict=True)
+            for r in picked]
     summary = summarize_counts(np.array(rows).reshape(-1, len(COUNT_FIELDS)))
     return {"mota": summary["mota"], "motp": summary["motp"], "idf1": summary["idf1"],
             "id_switches": summary["id_switches"],
@@ -275,7 +294,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
-    params = _default_params(source, params)
+    params = _default_params(params)
     contents, plans, raw_hashes = _plan(raw_dir, int(tracking_windows))
     units = _units(contents, source, params, seed)
     results = _run_all(units, max(1, int(workers)), progress)
@@ -310,7 +329,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             files[rel] = _sha256(tmp / rel)
             card = split_card(arrays)
             if source == "sim":
-                card.update(_tracking_stats(plan, counts, contents))
+                card.update(_tracking_stats(plan, counts))
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,

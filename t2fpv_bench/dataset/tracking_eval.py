@@ -52,6 +52,7 @@ def window_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
         acc = mm.MOTAccumulator(auto_id=True)
         for k in range(OBS_LEN):
             g = v[vis_ok[v, k]]
+            g = g[~np.isnan(traj.xy[start + k, vis_ped[g], 0])]  # visible only where present
             h = t[~np.isnan(trk_xy[t, k]).any(axis=-1)]
             gxy = traj.xy[start + k, vis_ped[g]]
             hxy = trk_xy[h, k]

@@ -7,17 +7,22 @@ For every body drawn in an ego image the detector fires with probability
 silhouette cut off by the image border).  A detection is the body's ground position, perturbed
 in the camera frame: Gaussian depth error with standard deviation ``depth_sigma0 +
 depth_sigma_rel * depth`` (monocular depth is weak) and lateral error ``lateral_sigma0 +
-lateral_sigma_rel * depth``, then mapped back to the world.  Its heading is the body's GT
-heading plus Gaussian noise, reversed with probability ``heading_flip_prob``.  Each image adds a
-Poisson number (mean ``false_positive_rate``, at most ``FP_SLOTS``) of false positives, uniform
-in the horizontal FOV at depths 1 m .. ``false_positive_max_depth``, with a uniform heading.
+lateral_sigma_rel * depth``, then mapped back to the world.  A share ``depth_bias_share`` of the
+depth error variance is a bias that an ego keeps for one pedestrian (a monocular detector
+misjudges a given person's size consistently), the rest is drawn anew every frame.  Its
+heading is the body's GT heading plus Gaussian noise, reversed with probability
+``heading_flip_prob``.  Each image adds a Poisson number (mean ``false_positive_rate``, at most
+``FP_SLOTS``) of false positives, uniform in the horizontal FOV at depths 1 m ..
+``false_positive_max_depth``, with a uniform heading.
 
 Randomness: every (ego, frame) image has its own generator, seeded from
 ``SeedSequence([seed, sha256 of the raw file's content, ego id, frame id])``.  One call draws
 the image's uniforms in a fixed layout (``PAIR_UNIFORMS`` for the false positives, then
 ``BODY_UNIFORMS`` per other pedestrian present in the frame, in column order), so the result of
 an image depends only on that key and the scene, never on which windows, workers or order
-asked for it.
+asked for it.  The per-(ego, pedestrian) depth bias is a standard normal computed by a
+counter-based hash (splitmix64) of ``(seed, sha256, ego id, pedestrian id)``, equally
+independent of order.
 """
 
 from __future__ import annotations
@@ -41,6 +46,26 @@ PAIR_UNIFORMS = 1 + FP_SLOTS * _FP_UNIFORMS
 BODY_UNIFORMS = 5
 
 _MASK64 = (1 << 64) - 1
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser on uint64 arrays (wrapping arithmetic)."""
+    x = (x + np.uint64(0x9E3779B97F4A7C15)) & np.uint64(_MASK64)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def pair_normal(seed: int, sha256: str, ego_id: np.ndarray, ped_id: np.ndarray) -> np.ndarray:
+    """Standard normal per (ego id, pedestrian id), a pure function of the key (vectorised)."""
+    base = _splitmix64(np.array([(int(sha256[:16], 16) ^ (int(seed) & _MASK64))],
+                                dtype=np.uint64))[0]
+    with np.errstate(over="ignore"):
+        e = np.asarray(ego_id).astype(np.int64).astype(np.uint64)
+        p = np.asarray(ped_id).astype(np.int64).astype(np.uint64)
+        h = _splitmix64(_splitmix64(e ^ base) ^ p)
+    u = ((h >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+    return ndtri(u)
 
 
 def image_rng(seed: int, sha256: str, ego_id: int, frame_id: int) -> np.random.Generator:
@@ -74,12 +99,14 @@ def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.nd
 
 def detect(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray, axis_cam: np.ndarray,
            gt_heading: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray, u: np.ndarray,
-           params: PerceptionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           bias: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray]:
     """Detect bodies (one row each) given their uniforms ``u`` [R, BODY_UNIFORMS].
 
     ``axis_cam`` [R, 2] is the body's (depth, lateral) in its camera, ``cam_xy`` [R, 2] and
-    ``cam_yaw`` [R] that camera's pose.  Returns ``(detected bool [R], xy [R, 2], heading [R])``
-    (xy and heading are meaningful where detected).
+    ``cam_yaw`` [R] that camera's pose, ``bias`` [R] the standard normal depth bias of the
+    (ego, pedestrian) pair (:func:`pair_normal`).  Returns ``(detected bool [R], xy [R, 2],
+    heading [R])`` (xy and heading are meaningful where detected).
     """
     u = np.asarray(u, dtype=np.float64).reshape(-1, BODY_UNIFORMS)
     p = detection_probability(visible, in_image, full, params)
@@ -89,7 +116,9 @@ def detect(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray, axis_cam
     z = ndtri(eps)
     sd_depth = params.depth_sigma0 + params.depth_sigma_rel * np.abs(depth)
     sd_lat = params.lateral_sigma0 + params.lateral_sigma_rel * np.abs(depth)
-    noisy = np.stack([depth + sd_depth * z[:, 0], axis_cam[:, 1] + sd_lat * z[:, 1]], axis=1)
+    w = params.depth_bias_share
+    depth_z = math.sqrt(w) * np.asarray(bias, dtype=np.float64) + math.sqrt(1.0 - w) * z[:, 0]
+    noisy = np.stack([depth + sd_depth * depth_z, axis_cam[:, 1] + sd_lat * z[:, 1]], axis=1)
     noisy[:, 0] = np.maximum(noisy[:, 0], params.near_plane)
     xy = to_world(noisy, cam_xy, cam_yaw)
     heading = gt_heading + params.heading_sigma * z[:, 2]

@@ -29,6 +29,39 @@ def step_seconds(name: str) -> float:
 class PerceptionParams:
     """Every parameter of the simulated perception, with how it was chosen.
 
+    Calibration.  Camera and body values are the paper's (section IV-A) or plain human sizes.
+    The detector and tracker values were set once, for all folds, so that the TEST splits of
+    the ``sim`` dataset resemble the paper's Table IV.  Procedure: start from physically
+    plausible values (DD3D-like recall and a depth error of several % of the distance), then
+    perceive + assemble the 5 test splits and compare; the changes that moved the statistics
+    were: ``depth_bias_share`` 0 -> 0.9 (per-frame independent depth noise made the tracker
+    switch identities between neighbours far more than a real detector, whose depth error is
+    mostly a per-person scale bias: FPV error rate -0.05..-0.08 on every fold, zara1 det ADE
+    1.23 -> 1.10), ``p_detect_max`` 0.95 -> 0.9 and ``depth_sigma_rel`` 0.08 -> 0.09.  Tried and
+    rejected (no fold improved, or others got worse): ``truncation_power`` 3,
+    ``occlusion_power`` 3-4, ``track_box_size`` 0.7-0.8, ``iou_threshold`` 0.1, ``max_age`` 1,
+    ``process_noise`` 0.3, ``measurement_sigma`` 0.3.
+
+    Result (seed 0), paper in brackets; with seed 1 every rate and ADE moves by <= 0.04
+    except the eth det ADE (2.16: eth has only 43 detections):
+
+    =====  ===============  =============  ==================================
+    fold   FPV error rate   det ADE (m)    dets per ego (num dets)
+    =====  ===============  =============  ==================================
+    eth    0.47 (0.44)      2.46 (2.05)    0.24 (0.33)   43 (60)
+    hotel  0.36 (0.51)      1.54 (2.03)    0.83 (0.43)   874 (449)
+    univ   0.43 (0.45)      1.19 (1.13)    4.08 (4.93)   99,187 (120,072)
+    zara1  0.34 (0.28)      1.14 (0.64)    1.42 (0.62)   3,193 (3,686)
+    zara2  0.35 (0.32)      1.28 (1.05)    1.68 (0.67)   9,826 (11,775)
+    =====  ===============  =============  ==================================
+
+    Error rate within +-35 % of the paper on 5 of 5 folds, det ADE on 4 of 5 (zara1 is 1.8x:
+    the paper's zara1 detector is far better than on the other scenes, AP_BEV 90 vs 43-74,
+    which one geometric model cannot reproduce), dets per ego within a factor 2 on 3 of 5:
+    for zara1/zara2 the paper counts 2.6x/3.0x more egos (scenes) than the reference window
+    rule gives on these files (eth, hotel and univ match exactly), while the number of
+    detections themselves is within 15 % (zara1 0.87x, zara2 0.83x).
+
     Camera (paper section IV-A: 18 mm lens on a 36x24 mm sensor, 640x480, zero lens shift,
     mounted 1.6 m above the pedestrian's base, looking along the direction of travel):
 
@@ -72,13 +105,18 @@ class PerceptionParams:
         depth_sigma0: Depth error standard deviation at zero distance (m).
         depth_sigma_rel: Growth of the depth error standard deviation per metre of depth
             (monocular 3D detection is weak in depth; AP_BEV is about half of AP_2D in the
-            paper).
+            paper).  9 % of the distance (0.5 m at 5 m), from the calibration above.
+        depth_bias_share: Share (0..1) of the depth error variance that is a bias an ego keeps
+            for one pedestrian; the rest is drawn anew each frame.
         lateral_sigma0: Lateral (image-plane) error standard deviation at zero distance (m).
-        lateral_sigma_rel: Growth of the lateral error standard deviation per metre of depth.
-        heading_sigma: Standard deviation of the detected heading error (radians).
+        lateral_sigma_rel: Growth of the lateral error standard deviation per metre of depth
+            (1 %: the bearing of a box is precise to a few pixels, unlike its depth).
+        heading_sigma: Standard deviation of the detected heading error (radians, about
+            17 degrees: the orientation of a walking person from one image is coarse).
         heading_flip_prob: Probability that the detected heading is reversed (front/back
             confusion of a 3D box).
-        false_positive_rate: Mean number of false positives per image (Poisson).
+        false_positive_rate: Mean number of false positives per image (Poisson); 0.05 keeps
+            them rare (about 2 % of the detections), as a detector with AP_2D > 0.9 has.
         false_positive_max_depth: False positives are placed uniformly in the horizontal FOV at
             depths between 1 m and this value (m).
 
@@ -88,15 +126,20 @@ class PerceptionParams:
 
     Attributes:
         track_box_size: Side (m) of the axis-aligned BEV footprint box used for IoU
-            association.  Larger than the body so that detections with depth noise still
-            overlap their track's prediction.
+            association.  Larger than the body (1.0 m) so that detections with depth noise
+            still overlap their track's prediction; 0.7-0.8 m fragmented tracks (calibration).
         iou_threshold: Smallest BEV IoU of an accepted association.
-        min_hits: A track is kept (confirmed) only once it has been matched this many times.
-        max_age: A track is deleted after this many consecutive unmatched steps.
+        min_hits: A track is kept (confirmed) only once it has been matched this many times
+            (2: one detection is no track; the assembly's k = 3 filter comes after).
+        max_age: A track is deleted after more than this many consecutive unmatched steps
+            (2: it may coast through one or two missed or occluded frames, as in SORT).
         process_noise: Variance (m^2/s^3) of the white-noise acceleration of the constant
-            velocity model (filterpy ``Q_discrete_white_noise``).
-        measurement_sigma: Standard deviation (m) of the isotropic measurement noise ``R``.
-        init_velocity_sigma: Standard deviation (m/s) of the initial velocity of a new track.
+            velocity model (filterpy ``Q_discrete_white_noise``); 1.0 lets a walker change
+            speed by about 1 m/s within a second.
+        measurement_sigma: Standard deviation (m) of the isotropic measurement noise ``R``,
+            the detector's typical error at 5 m (0.5 m).
+        init_velocity_sigma: Standard deviation (m/s) of the initial velocity of a new track
+            (1.5 m/s: a new track may walk in any direction at a normal pace).
     """
 
     image_width: int = 640
@@ -112,11 +155,12 @@ class PerceptionParams:
 
     min_pixels: int = 20
     pixel_scale: float = 50.0
-    p_detect_max: float = 0.95
+    p_detect_max: float = 0.9
     occlusion_power: float = 2.0
     truncation_power: float = 1.0
     depth_sigma0: float = 0.05
-    depth_sigma_rel: float = 0.08
+    depth_sigma_rel: float = 0.09
+    depth_bias_share: float = 0.9
     lateral_sigma0: float = 0.03
     lateral_sigma_rel: float = 0.01
     heading_sigma: float = 0.3
@@ -131,6 +175,24 @@ class PerceptionParams:
     process_noise: float = 1.0
     measurement_sigma: float = 0.5
     init_velocity_sigma: float = 1.5
+
+    def __post_init__(self) -> None:
+        positive = ("image_width", "image_height", "focal_px", "camera_height", "near_plane",
+                    "body_radius", "body_height", "pixel_scale", "track_box_size",
+                    "measurement_sigma", "init_velocity_sigma", "false_positive_max_depth")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PerceptionParams.{name} must be > 0, got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("p_detect_max", "heading_flip_prob", "depth_bias_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"PerceptionParams.{name} must be in [0, 1], got "
+                                 f"{getattr(self, name)!r}")
+        if self.body_sections < 3 or self.min_hits < 1 or self.max_age < 0:
+            raise ValueError("PerceptionParams: body_sections >= 3, min_hits >= 1 and "
+                             "max_age >= 0 are required")
+        if self.false_positive_max_depth <= 1.0:
+            raise ValueError("PerceptionParams.false_positive_max_depth must be > 1 m")
 
     def to_dict(self) -> dict[str, float | int]:
         """Return every parameter as a plain JSON-ready dict."""

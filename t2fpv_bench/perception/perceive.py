@@ -19,6 +19,7 @@ from t2fpv_bench.perception.detector import (
     detect,
     false_positives,
     image_uniforms,
+    pair_normal,
 )
 from t2fpv_bench.perception.params import PerceptionParams, step_seconds
 from t2fpv_bench.perception.render import rasterise, silhouettes
@@ -125,8 +126,9 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
                 visible[rows] = vis
                 in_image[rows] = inn
                 full[rows] = ful
+        bias = pair_normal(seed, traj.sha256, traj.ped_ids[eg[lq]], traj.ped_ids[ped])
         found, dxy, dhd = detect(visible, in_image, full, axis, yaw[rw[lq], ped], cam_xy[lq],
-                                 cam_yaw[lq], u_body, params)
+                                 cam_yaw[lq], u_body, bias, params)
         fp_q, fp_xy, fp_hd = false_positives(u_pair, cam_xy, cam_yaw, params)
         keep_fp = cam_ok[fp_q]
         fp_q, fp_xy, fp_hd = fp_q[keep_fp], fp_xy[keep_fp], fp_hd[keep_fp]

@@ -152,12 +152,14 @@ def _image_rect(params: PerceptionParams) -> np.ndarray:
 
 
 def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
-              image: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray,
-                                                        np.ndarray, np.ndarray]:
+              image: np.ndarray | None = None,
+              values: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray,
+                                                         np.ndarray, np.ndarray]:
     """Draw the bodies ``rows`` (indices into ``sil``, all drawable) far to near into one image.
 
     Returns ``(labels, visible, in_image, full)``: ``labels`` uint16 [H, W] with 0 = background
-    and ``i + 1`` = body ``rows[i]``; ``visible`` int64 [len(rows)] pixel counts; ``in_image``
+    and ``values[i]`` (distinct, 1 .. 65535; default ``i + 1``) = body ``rows[i]``; ``visible``
+    int64 [len(rows)] pixel counts; ``in_image``
     and ``full`` float64 areas (pixels) of the un-occluded silhouettes inside the image and in
     total.  With a reusable all-zero uint16 ``image`` buffer, the buffer is left all zero again
     and ``labels`` is None.
@@ -173,18 +175,20 @@ def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
     if m == 0:
         return (None if reuse else image), np.zeros(0, dtype=np.int64), in_image, full
     rect = _image_rect(params)
+    vals = np.arange(1, m + 1) if values is None else np.asarray(values, dtype=np.int64)
     order = np.argsort(-sil.distance[rows], kind="stable")
     for i in order:
         hull = cv2.convexHull(sil.of(int(rows[i])))
-        cv2.fillConvexPoly(image, hull.astype(np.int32), int(i) + 1, cv2.LINE_8, _SHIFT)
+        cv2.fillConvexPoly(image, hull.astype(np.int32), int(vals[i]), cv2.LINE_8, _SHIFT)
         full[i] = cv2.contourArea(hull)
         in_image[i] = cv2.intersectConvexConvex(hull, rect)[0]
     bb = sil.bbox[rows]
     x0, y0 = bb[:, 0].min(), bb[:, 1].min()
     x1, y1 = bb[:, 2].max() + 1, bb[:, 3].max() + 1
     roi = image[y0:y1, x0:x1]
-    hist = cv2.calcHist([roi], [0], None, [m + 1], [0, m + 1]).ravel()
-    visible = hist[1:].astype(np.int64)
+    top = int(vals.max()) + 1
+    hist = cv2.calcHist([roi], [0], None, [top], [0, top]).ravel()
+    visible = hist[vals].astype(np.int64)
     area = _SCALE * _SCALE
     if reuse:
         roi.fill(0)
@@ -213,9 +217,11 @@ def render_view(cam_xy: np.ndarray, yaw: float, others_xy: np.ndarray,
     axis = to_camera(others_xy, np.asarray(cam_xy, dtype=np.float64), float(yaw))
     sil = silhouettes(np.nan_to_num(axis, nan=-1e9), params)
     rows = np.nonzero(sil.drawn)[0]
-    labels, vis, in_img, full = rasterise(sil, rows, params)
-    lut = np.concatenate([[-1], rows]).astype(np.int32)
-    ids = np.take(lut, labels)
+    if n >= 65535:
+        raise ValueError(f"render_view draws at most 65534 bodies, got {n}")
+    labels, vis, in_img, full = rasterise(sil, rows, params, values=rows + 1)
+    ids = labels.astype(np.int32)
+    ids -= 1
     visible = np.zeros(n, dtype=np.int32)
     visible[rows] = vis
     in_image = np.zeros(n)

@@ -302,8 +302,9 @@ class SGNetPredictor(nn.Module, Predictor):
     def _decode_fast(self, h0: Tensor, goal_gi: Tensor) -> Tensor:
         """Same as :meth:`_decode`, without autograd, in place and in cache-sized chunks.
 
-        One matrix product of the state with the stacked ``dec_hidden_to_input`` and hidden-gate
-        weights per step; ``tanh(x)`` is evaluated as ``2 sigmoid(2x) - 1`` (much faster on CPU).
+        Per step one matrix product of the state with the stacked ``dec_hidden_to_input`` and
+        hidden-gate weights, accumulated onto the biases and the (per-group) goal part of the
+        r, z gates; ``tanh(x)`` is evaluated as ``2 sigmoid(2x) - 1`` (much faster on CPU).
         """
         g, k, hid = h0.shape
         cell = self.dec_cell
@@ -313,24 +314,32 @@ class SGNetPredictor(nn.Module, Predictor):
         per = max(1, _CHUNK_ROWS // k)
         with torch.no_grad():
             w_state = torch.cat([lin.weight, cell.weight_hh]).t().contiguous()  # [96, 384]
-            b_state = torch.cat([lin.bias, cell.bias_hh])
             w_in = cell.weight_ih[:, self.goal_size :].t().contiguous()  # [96, 288]
+            # per group and step: [lin bias | b_hh + goal (r, z) | b_hh (n)], goal (n)
+            init = torch.cat([
+                lin.bias.expand(g, PRED_LEN, hid),
+                goal_gi[..., : 2 * hid] + cell.bias_hh[: 2 * hid],
+                cell.bias_hh[2 * hid :].expand(g, PRED_LEN, hid),
+            ], dim=-1)
+            goal_n = goal_gi[..., 2 * hid :]
             for g0 in range(0, g, per):
                 g1 = min(g, g0 + per)
                 n = (g1 - g0) * k
                 h = h0[g0:g1].reshape(n, hid)
                 states = h0.new_empty(PRED_LEN, n, hid)
+                hh = h0.new_empty(n, 4 * hid)
                 for s in range(PRED_LEN):
-                    hh = torch.addmm(b_state, h, w_state)
+                    hh.view(g1 - g0, k, -1).copy_(init[g0:g1, s, None, :])
+                    hh.addmm_(h, w_state)
                     d = hh[:, :hid]
                     if norm is not None:
                         d = F.layer_norm(d, norm.normalized_shape, norm.weight, norm.bias,
                                          norm.eps)
-                    gh = hh[:, hid:]
-                    gi = torch.mm(d.relu_(), w_in).view(g1 - g0, k, -1)
-                    gi = gi.add_(goal_gi[g0:g1, s, None, :]).view(n, -1)
-                    rz = gi[:, : 2 * hid].add_(gh[:, : 2 * hid]).sigmoid_()
-                    cand = gi[:, 2 * hid :].addcmul_(rz[:, :hid], gh[:, 2 * hid :])
+                    gi = torch.mm(d.relu_(), w_in)
+                    rz = gi[:, : 2 * hid].add_(hh[:, hid : 3 * hid]).sigmoid_()
+                    cand = gi[:, 2 * hid :]
+                    cand.view(g1 - g0, k, hid).add_(goal_n[g0:g1, s, None, :])
+                    cand.addcmul_(rz[:, :hid], hh[:, 3 * hid :])
                     cand.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)  # tanh
                     h = torch.sub(h, cand, out=states[s]).mul_(rz[:, hid:]).add_(cand)
                 off = torch.addmm(self.regressor.bias, states.view(-1, hid),

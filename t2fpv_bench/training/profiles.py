@@ -51,12 +51,13 @@ PROFILES: dict[str, Profile] = {
     ),
     "quick": Profile(
         name="quick",
-        epochs=8,
-        max_train_batches=60,
+        epochs=10,
+        max_train_batches=80,
         max_val_scenes=300,
         imputer_epochs=5,
-        description="same model and optimiser; 8 epochs of at most 60 batches (1920 scenes), "
-        "model selection on a fixed 300-scene val subset; imputer stage 5 epochs",
+        description="same model and optimiser; 10 epochs of at most 80 batches (2560 "
+        "scenes, a fresh seeded shuffle each epoch), model selection on a fixed 300-scene val "
+        "subset; imputer stage 5 epochs",
     ),
     "smoke": Profile(
         name="smoke",
