@@ -22,8 +22,9 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
+import re
+import sys
 import time
-import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -139,35 +140,17 @@ def _load_plugins(config: RunConfig) -> _Plugins:
     return _Plugins(imp, corr, pred, dict(config.corrector_options))
 
 
-def _blame(exc: BaseException, plugins: dict[str, Any]) -> str | None:
-    """Label of the plugin whose source file raised ``exc`` (innermost frame wins)."""
-    files = {}
-    for label, obj in plugins.items():
-        if obj is None:
-            continue
-        try:
-            files[str(Path(inspect.getfile(type(obj))).resolve())] = label
-        except (TypeError, OSError):
-            continue
-    who = None
-    for frame in traceback.extract_tb(exc.__traceback__):
-        found = files.get(str(Path(frame.filename).resolve()))
-        who = found or who
-    return who
-
-
-def _guarded(fn: Callable[[], Any], plugins: dict[str, Any], default: str) -> Any:
-    """Call ``fn``; turn any exception into a :class:`PluginFailure` naming the plugin."""
+def _guarded(fn: Callable[[], Any], who: str) -> Any:
+    """Call ``fn`` (a call into plugin ``who``); turn an exception into a
+    :class:`PluginFailure` naming the plugin (the pipeline's own errors already name it)."""
     try:
         return fn()
     except (PluginFailure, KeyboardInterrupt):
         raise
-    except BenchError as exc:  # the pipeline's PluginError already names the plugin
+    except BenchError as exc:
         raise PluginFailure("", str(exc)) from None
     except Exception as exc:
-        raise PluginFailure(
-            _blame(exc, plugins) or default, f"raised {type(exc).__name__}: {exc}"
-        ) from None
+        raise PluginFailure(who, f"raised {type(exc).__name__}: {exc}") from None
 
 
 # ----------------------------------------------------------------------------- dataset
@@ -228,8 +211,11 @@ def _subset(num_scenes: int, cap: int | None, seed: int) -> np.ndarray | None:
 
 def run_dir_name(imputer: str, corrector: str | None, predictor: str, profile: str,
                  seed: int) -> str:
-    """``<imputer>-<corrector or none>-<predictor>-<profile>-seed<N>``."""
-    return f"{imputer}-{corrector or 'none'}-{predictor}-{profile}-seed{seed}"
+    """``<imputer>-<corrector or none>-<predictor>-<profile>-seed<N>`` (names reduced to
+    letters, digits, ``_``, ``.`` and ``+``)."""
+    parts = [imputer, corrector or "none", predictor, profile]
+    safe = [re.sub(r"[^A-Za-z0-9_.+]", "_", p) for p in parts]
+    return "-".join(safe) + f"-seed{seed}"
 
 
 def _corrector_token(cls: type | None, options: dict[str, Any]) -> str | None:
@@ -347,6 +333,11 @@ def run(config: RunConfig) -> dict[str, Any]:
                 continue
             results[fold] = ctx.run_fold(fold)
             write_json_atomic(results[fold], run_dir / "folds" / f"{fold}.json")
+            if config.progress:
+                r = results[fold]
+                print(f"fold {fold}: minADE {r['test']['min_ade']:.4f} minFDE "
+                      f"{r['test']['min_fde']:.4f} (best epoch {r['best_epoch']}, "
+                      f"{r['num_agents']} test agents)", file=sys.stderr)
             _finish_record(record, results, "running")
             write_json_atomic(record, run_dir / "result.json")
     except TrainingFailed as exc:
@@ -422,15 +413,11 @@ class _RunContext:
         seed_everything(self.seed)  # same start whether or not the imputer came from cache
         corrector = self.plugins.make_corrector()
         predictor = self.plugins.make_predictor()
-        everyone = {_label(imputer): imputer, _label(predictor): predictor}
-        if corrector is not None:
-            everyone[_label(corrector)] = corrector
 
         stage: dict[str, Any] = {"trained": False}
         modules = {_label(m): m for m in (corrector, predictor) if _trainable(m)}
         if modules:
-            result = self.train_predictor(fold, imputer, corrector, predictor, modules,
-                                          everyone)
+            result = self.train_predictor(fold, imputer, corrector, predictor, modules)
             for label, module in modules.items():
                 module.load_state_dict(result.best_state[label])
             stage = {"trained": True, "best_epoch": result.best_epoch,
@@ -445,14 +432,11 @@ class _RunContext:
         try:
             pred = _guarded(lambda: run_inference(batch, imputer, predictor, corrector, k=K,
                                                   seed=self.seed,
-                                                  progress=self.config.progress),
-                            everyone, _label(predictor))
+                                                  progress=self.config.progress), _label(predictor))
             pred = _check_predictions(pred, batch.num_agents, predictor)
-            hist_before = _guarded(lambda: impute_history(batch, imputer), everyone,
-                                   _label(imputer))
+            hist_before = _guarded(lambda: impute_history(batch, imputer), _label(imputer))
             hist_after = hist_before if corrector is None else _guarded(
-                lambda: impute_history(batch, imputer, corrector), everyone,
-                _label(corrector))
+                lambda: impute_history(batch, imputer, corrector), _label(corrector))
         except PluginFailure as exc:
             raise TrainingFailed(f"{exc} (fold {fold}, test)") from None
         meta = {"dataset_hash": self.ds.content_hash, "fold": fold, "split": "test",
@@ -487,7 +471,7 @@ class _RunContext:
         }
 
     def train_predictor(self, fold: str, imputer: Any, corrector: Any, predictor: Any,
-                        modules: dict[str, torch.nn.Module], everyone: dict[str, Any]) -> Any:
+                        modules: dict[str, torch.nn.Module]) -> Any:
         """Train corrector + predictor on the summed loss, select by validation minADE."""
         from t2fpv_bench import metrics
         from t2fpv_bench.pipeline import run_inference
@@ -498,13 +482,12 @@ class _RunContext:
         trains_corrector = corrector is not None and _trainable(corrector)
         # the history every training batch starts from: imputer output, then a non-trainable
         # corrector and the imputer's post-processing unless a trainable corrector comes first
-        base = _guarded(lambda: _impute_only(imputer, scene_np), everyone, _label(imputer))
+        base = _guarded(lambda: _impute_only(imputer, scene_np), _label(imputer))
         if corrector is not None and not trains_corrector:
-            base = _guarded(lambda: _call_numpy(corrector.correct, scene_np, base), everyone,
+            base = _guarded(lambda: _call_numpy(corrector.correct, scene_np, base),
                             _label(corrector))
         if not trains_corrector:
-            base = _guarded(lambda: _call_numpy(imputer.postprocess, base), everyone,
-                            _label(imputer))
+            base = _guarded(lambda: _call_numpy(imputer.postprocess, base), _label(imputer))
         base_t = torch.as_tensor(np.asarray(_np(base), dtype=np.float32))
         tb_t = tb.to_torch()
         start = np.asarray(tb.scene_start)
@@ -516,14 +499,13 @@ class _RunContext:
             losses: dict[str, torch.Tensor] = {}
             if trains_corrector:
                 label = _label(corrector)
-                out = _guarded(lambda: corrector.loss(batch, hist), everyone, label)
+                out = _guarded(lambda: corrector.loss(batch, hist), label)
                 if not (isinstance(out, tuple) and len(out) == 2):
                     raise PluginFailure(label, "loss() must return (loss, corrected_history)")
                 losses[label], hist = out
-                hist = _guarded(lambda: imputer.postprocess(hist), everyone, _label(imputer))
+                hist = _guarded(lambda: imputer.postprocess(hist), _label(imputer))
             if _trainable(predictor):
-                losses[pred_label] = _guarded(lambda: predictor.loss(batch, hist), everyone,
-                                              pred_label)
+                losses[pred_label] = _guarded(lambda: predictor.loss(batch, hist), pred_label)
             return losses
 
         val = self.ds.split(fold, "val")
@@ -535,8 +517,7 @@ class _RunContext:
 
         def validate() -> float:
             pred = _guarded(lambda: run_inference(val_batch, imputer, predictor, corrector,
-                                                  k=K, seed=self.seed),
-                            everyone, pred_label)
+                                                  k=K, seed=self.seed), pred_label)
             pred = _check_predictions(pred, len(rows), predictor)
             ade, _ = metrics.min_ade_fde(pred, val_gt)
             return float(np.mean(ade))
@@ -585,14 +566,13 @@ class _RunContext:
             val.arrays["scene_start"], subset)
         gt_hist = np.asarray(val.arrays["gt_hist"])[rows]
         valid = np.asarray(val.arrays["valid"])[rows]
-        who = {label: imputer}
 
         def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
             batch = tb_t.select_scenes(scenes)
-            return {label: _guarded(lambda: imputer.loss(batch), who, label)}
+            return {label: _guarded(lambda: imputer.loss(batch), label)}
 
         def validate() -> float:
-            hist = _guarded(lambda: impute_history(val_batch, imputer), who, label)
+            hist = _guarded(lambda: impute_history(val_batch, imputer), label)
             return float(metrics.history_error(_np(hist), gt_hist, valid)["all"])
 
         result = train_stage({label: imputer}, train.num_scenes, step, validate, settings,

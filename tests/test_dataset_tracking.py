@@ -44,3 +44,32 @@ def test_switch_false_positive_and_miss():
     assert s["id_switches"] == 1
     # counts add up over windows
     assert summarize_counts(np.vstack([counts, counts]))["mota"] == pytest.approx(s["mota"])
+
+
+def test_group_counts_equal_sum_of_window_counts():
+    t = np.arange(20, dtype=float)
+    xy = np.full((20, 2, 2), np.nan)
+    xy[:, 0] = np.stack([t, np.full(20, -5.0)], 1)
+    xy[:, 1] = np.stack([t, np.zeros(20)], 1)
+    traj = RawTrajectories("a/b.txt", "0" * 64, np.arange(20) * 10, np.array([1, 2]), xy)
+    # window 0 tracks the GT with id 7 throughout; window 1 with id 8 then id 7 (one switch).
+    # Scored as one sequence without per-window ids, window 1 would start with a switch too.
+    w0 = xy[:8, 1] + [0.0, 0.2]
+    w1a = np.full((8, 2), np.nan)
+    w1a[:4] = xy[1:5, 1]
+    w1b = np.full((8, 2), np.nan)
+    w1b[4:] = xy[5:9, 1]
+    perc = SimpleNamespace(
+        vis_window=np.array([0, 1]), vis_ped=np.array([1, 1]),
+        vis_pixels=np.full((2, 8), 500, np.int32),
+        trk_window=np.array([0, 1, 1]), trk_id=np.array([7, 8, 7]),
+        trk_xy=np.stack([w0, w1a, w1b]),
+    )
+    windows = np.array([[0, 0], [0, 1]])
+    from t2fpv_bench.dataset.tracking_eval import group_counts
+
+    single = window_counts(traj, windows, perc, np.array([0, 1]))
+    grouped = group_counts(traj, windows, perc, [np.array([0, 1])])
+    np.testing.assert_allclose(grouped[0], single.sum(axis=0))
+    c = dict(zip(COUNT_FIELDS, grouped[0], strict=True))
+    assert c["num_switches"] == 1 and c["num_objects"] == 16

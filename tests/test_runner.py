@@ -152,6 +152,13 @@ def test_raising_plugin_is_named(tiny_ds, tmp_path):
     assert "fold eth, epoch 1" in msg
 
 
+def test_plugin_raising_in_loss_is_named(tiny_ds, tmp_path):
+    with pytest.raises(TrainingFailed) as info:
+        _run(tiny_ds, tmp_path / "r", f"{SUP}:LossRaisingPredictor", folds=["zara2"])
+    assert str(info.value) == ("predictor 'lossraiser' raised ValueError: bad shapes in loss "
+                               "(fold zara2, epoch 1)")
+
+
 def test_no_ground_truth_reaches_a_plugin_at_inference(tiny_ds, tmp_path):
     S.SPY_LOG.clear()
     _run(tiny_ds, tmp_path / "r", f"{SUP}:SpyPredictor", imputer=f"{SUP}:SpyImputer",

@@ -153,6 +153,15 @@ class RaisingPredictor(TinyPredictor):
         raise RuntimeError("boom in predict")
 
 
+class LossRaisingPredictor(TinyPredictor):
+    """TinyPredictor whose loss() raises."""
+
+    name: ClassVar[str] = "lossraiser"
+
+    def loss(self, batch: TrainingBatch, history: torch.Tensor) -> torch.Tensor:
+        raise ValueError("bad shapes in loss")
+
+
 class ScheduledPredictor(TinyPredictor):
     """TinyPredictor whose prediction shift is set per epoch by ``on_epoch_start`` (a buffer,
     so it is part of the saved state): validation is best at epoch 2 (0-based 1)."""

@@ -196,7 +196,7 @@ def test_uniform_goal_attention_with_layer_norm() -> None:
 def test_fast_decoder_matches_autograd_decoder() -> None:
     torch.manual_seed(1)
     m = SGNetPredictor()
-    h0 = torch.randn(300, 7, 96)  # 2100 rows: more than one chunk
+    h0 = torch.randn(300, 7, 96)  # 2100 rows: several chunks
     goal_gi = torch.randn(300, 12, 288)
     with torch.no_grad():
         slow = m._decode(h0, goal_gi)

@@ -19,7 +19,7 @@ decoded and the ground-truth displacements over all agents of the batch (ego inc
 corrected history handed on to the predictor is detached, so no predictor gradient reaches CoFE;
 ``mode="e2e"`` keeps the graph (true end-to-end training, as the paper's text describes).
 
-Trainable parameters: 277,538 (``layer_norm=True``), 276,562 without.  The reference also holds
+Trainable parameters: 277,538 (``layer_norm=True``), 276,706 without.  The reference also holds
 an unused ``LayerNorm`` after the last layer of each MLP (388 more parameters, never applied);
 they are left out.
 """
@@ -96,8 +96,8 @@ class CoFE(nn.Module, Corrector):
         # first layer of MLP2 on [MLP1(d_t), h_top], split so nothing is concatenated per step
         pre_feat = enc.first_partial(self.f_offset(disp_in), 0, hid, bias=True)
         h = hist.new_zeros(2, a, hid)
-        for t in range(OBS_LEN):
-            x = enc.after_first(pre_feat[:, t] + enc.first_partial(h[-1], hid, 2 * hid, False))
+        for pre_t in pre_feat.unbind(1):
+            x = enc.after_first(pre_t + enc.first_partial(h[-1], hid, 2 * hid, False))
             _, h = self.corr_rnn(x.unsqueeze(0), h)
         steps = []
         for _ in range(OBS_LEN):

@@ -40,8 +40,8 @@ from t2fpv_bench.dataset.tracking_eval import (
     COUNT_FIELDS,
     EVAL_WINDOWS,
     MAX_DIST,
+    group_counts,
     summarize_counts,
-    window_counts,
 )
 from t2fpv_bench.dataset.windows import SEQ_LEN, ego_windows
 from t2fpv_bench.errors import DatasetError
@@ -51,6 +51,9 @@ from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, spl
 SOURCES = ("sim", "bev")
 #: Most windows per work unit (fixed, so units do not depend on the worker count).
 CHUNK = 1024
+#: Most windows scored by the tracker metrics as one motmetrics sequence (speed only: the counts
+#: of a group equal the sums of its windows' counts).
+EVAL_GROUP = 32
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,8 @@ class _Unit:
     chunk: int
     traj: RawTrajectories
     windows: np.ndarray  # int64 [n, 2] (ego col, start row)
-    eval_idx: np.ndarray  # windows to score the tracker on (indices into ``windows``)
+    eval_groups: list[np.ndarray]  # windows to score the tracker on (indices into ``windows``)
+    eval_sigs: list[int]  # per group: bit mask of the splits (plan index) that score it
     source: str
     params: Any
     seed: int  # perception draws per (seed, raw content, ego, frame): the same in every unit
@@ -78,7 +82,7 @@ def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray]:
 
     perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
     scenes = assemble_sim(unit.traj, unit.windows, perc)
-    counts = window_counts(unit.traj, unit.windows, perc, unit.eval_idx)
+    counts = group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
     return scenes, counts
 
 
@@ -89,7 +93,7 @@ class _Content:
     traj: RawTrajectories
     windows: np.ndarray  # every ego window, canonical order
     needed: np.ndarray  # bool [len(windows)]
-    evaluate: np.ndarray  # bool [len(windows)]
+    eval_sig: np.ndarray  # int64 [len(windows)]: bit i set = split plan i scores the tracker
 
 
 @dataclass
@@ -99,7 +103,7 @@ class _SplitPlan:
     names: list[str]  # raw file names, natural order
     contents: list[str]  # sha256 per file
     rows: list[np.ndarray]  # per file: selected rows of the content's windows
-    eval_rows: list[np.ndarray]  # per file: the rows the tracker is scored on (sim)
+    eval_windows: int  # how many of its scenes the tracker is scored on (sim)
 
 
 def _default_params(params: Any) -> Any:
@@ -135,22 +139,20 @@ def _select_windows(split: str, names: list[str], files: list[_Content]) -> list
     return rows
 
 
-def _mark_evaluated(rows: list[np.ndarray], files: list[_Content],
-                    eval_windows: int) -> list[np.ndarray]:
-    """Pick and mark the split's tracker-evaluation subsample: ``eval_windows`` scenes evenly
-    spaced over its canonical scene order (all when fewer); return the picked rows per file."""
+def _mark_evaluated(rows: list[np.ndarray], files: list[_Content], eval_windows: int,
+                    plan_index: int) -> int:
+    """Mark the split's tracker-evaluation subsample: ``eval_windows`` scenes evenly spaced over
+    its canonical scene order (all when fewer); return how many."""
     total = sum(len(r) for r in rows)
     if not total or eval_windows <= 0:
-        return [np.zeros(0, np.int64) for _ in rows]
+        return 0
     pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(np.int64))
-    out = []
     offset = 0
     for c, r in zip(files, rows, strict=True):
         local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
-        c.evaluate[r[local]] = True
-        out.append(r[local])
+        c.eval_sig[r[local]] |= np.int64(1) << plan_index
         offset += len(r)
-    return out
+    return len(pick)
 
 
 def _plan(raw_dir: Path, eval_windows: int
@@ -168,14 +170,28 @@ def _plan(raw_dir: Path, eval_windows: int
                 if traj.sha256 not in contents:
                     w = ego_windows(traj)
                     contents[traj.sha256] = _Content(
-                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), bool))
+                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64))
                 names.append(name)
                 shas.append(traj.sha256)
                 raw_hashes[name] = traj.sha256
             rows = _select_windows(split, names, [contents[sha] for sha in shas])
-            picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows)
+            picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows,
+                                     len(plans))
             plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
     return contents, plans, raw_hashes
+
+
+def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
+    """Group the scored windows of a unit by the set of splits scoring them, in index order,
+    at most :data:`EVAL_GROUP` windows a group."""
+    groups: list[np.ndarray] = []
+    sigs: list[int] = []
+    for value in np.unique(sig[sig != 0]):
+        idx = np.nonzero(sig == value)[0]
+        for lo in range(0, len(idx), EVAL_GROUP):
+            groups.append(idx[lo:lo + EVAL_GROUP])
+            sigs.append(int(value))
+    return groups, sigs
 
 
 def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -> list[_Unit]:
@@ -184,8 +200,8 @@ def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -
         need = np.nonzero(c.needed)[0]
         for chunk, lo in enumerate(range(0, len(need), CHUNK)):
             idx = need[lo:lo + CHUNK]
-            ev = np.nonzero(c.evaluate[idx])[0] if source == "sim" else np.zeros(0, np.int64)
-            units.append(_Unit(sha, chunk, c.traj, c.windows[idx], ev, source, params,
+            groups, sigs = _eval_groups(c.eval_sig[idx]) if source == "sim" else ([], [])
+            units.append(_Unit(sha, chunk, c.traj, c.windows[idx], groups, sigs, source, params,
                                int(seed)))
     return units
 
@@ -250,14 +266,11 @@ def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
     return arrays
 
 
-def _tracking_stats(plan: _SplitPlan, counts: dict[str, dict[int, np.ndarray]]
-                    ) -> dict[str, Any]:
-    rows = [counts[sha][int(r)] for sha, picked in zip(plan.contents, plan.eval_rows, strict=True)
-            for r in picked]
-    summary = summarize_counts(np.array(rows).reshape(-1, len(COUNT_FIELDS)))
+def _tracking_stats(counts: np.ndarray, n_windows: int) -> dict[str, Any]:
+    summary = summarize_counts(counts[None, :])
     return {"mota": summary["mota"], "motp": summary["motp"], "idf1": summary["idf1"],
             "id_switches": summary["id_switches"],
-            "tracking_gt_points": summary["num_gt_points"], "tracking_eval_windows": len(rows)}
+            "tracking_gt_points": summary["num_gt_points"], "tracking_eval_windows": n_windows}
 
 
 def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> dict[str, Any]:
@@ -300,19 +313,18 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     results = _run_all(units, max(1, int(workers)), progress)
 
     scenes: dict[str, Scenes] = {}
-    counts: dict[str, dict[int, np.ndarray]] = {}
     union_index: dict[str, np.ndarray] = {}
     for sha, c in contents.items():
-        mine = [(u, r) for u, r in zip(units, results, strict=True) if u.content == sha]
-        scenes[sha] = concat_scenes([r[0] for _, r in mine])
+        scenes[sha] = concat_scenes([r[0] for u, r in zip(units, results, strict=True)
+                                     if u.content == sha])
         union_index[sha] = np.cumsum(c.needed) - 1
-        need = np.nonzero(c.needed)[0]
-        counts[sha] = {}
-        lo = 0
-        for u, r in mine:
-            for j, cnt in zip(u.eval_idx, r[1], strict=True):
-                counts[sha][int(need[lo + j])] = cnt
-            lo += len(u.windows)
+    # tracker counts per split: the sum over the groups whose split mask includes it
+    split_counts = np.zeros((len(plans), len(COUNT_FIELDS)))
+    for u, r in zip(units, results, strict=True):
+        for sig, cnt in zip(u.eval_sigs, r[1], strict=True):
+            for i in range(len(plans)):
+                if sig >> i & 1:
+                    split_counts[i] += cnt
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
@@ -321,7 +333,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     try:
         files: dict[str, str] = {}
         stats: dict[str, dict[str, Any]] = {}
-        for plan in plans:
+        for i, plan in enumerate(plans):
             arrays = _split_arrays(plan, contents, scenes, union_index)
             rel = f"{plan.fold}/{plan.split}.npz"
             (tmp / plan.fold).mkdir(exist_ok=True)
@@ -329,7 +341,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             files[rel] = _sha256(tmp / rel)
             card = split_card(arrays)
             if source == "sim":
-                card.update(_tracking_stats(plan, counts))
+                card.update(_tracking_stats(split_counts[i], plan.eval_windows))
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,

@@ -27,16 +27,21 @@ _METRICS = ["num_objects", "num_matches", "num_switches", "num_false_positives",
             "motp", "idtp", "idfp", "idfn"]
 
 
-def window_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
-                  which: np.ndarray, min_pixels: int = MIN_PIXELS,
-                  max_dist: float = MAX_DIST) -> np.ndarray:
-    """Return float64 [len(which), 9] motmetrics counts (:data:`COUNT_FIELDS`) of the windows
-    ``which`` (indices into ``windows``) from the perception output ``perc``."""
+def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
+                 groups: list[np.ndarray], min_pixels: int = MIN_PIXELS,
+                 max_dist: float = MAX_DIST) -> np.ndarray:
+    """Return float64 [len(groups), 9] motmetrics counts (:data:`COUNT_FIELDS`), one row per
+    group of windows (indices into ``windows``) from the perception output ``perc``.
+
+    The windows of a group are scored as one motmetrics sequence in which every window has its
+    own frames and its own object and hypothesis ids, so nothing carries over between windows
+    and the counts equal the sums of the windows' own counts (IDF1's global assignment splits
+    into independent per-window problems), at a fraction of the cost of one sequence each.
+    """
     import motmetrics as mm
 
-    which = np.asarray(which, dtype=np.int64)
-    out = np.zeros((len(which), len(COUNT_FIELDS)))
-    if not len(which):
+    out = np.zeros((len(groups), len(COUNT_FIELDS)))
+    if not any(len(g) for g in groups):
         return out
     mh = mm.metrics.create()
     vis_window = np.asarray(perc.vis_window, dtype=np.int64)
@@ -45,26 +50,44 @@ def window_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
     trk_window = np.asarray(perc.trk_window, dtype=np.int64)
     trk_xy = np.asarray(perc.trk_xy, dtype=np.float64)
     trk_id = np.asarray(perc.trk_id, dtype=np.int64)
-    for i, w in enumerate(which):  # a small motmetrics sequence per evaluated window
-        start = int(windows[w, 1])
-        v = np.nonzero((vis_window == w) & (vis_ped != windows[w, 0]))[0]
-        t = np.nonzero(trk_window == w)[0]
-        acc = mm.MOTAccumulator(auto_id=True)
-        for k in range(OBS_LEN):
-            g = v[vis_ok[v, k]]
-            g = g[~np.isnan(traj.xy[start + k, vis_ped[g], 0])]  # visible only where present
-            h = t[~np.isnan(trk_xy[t, k]).any(axis=-1)]
-            gxy = traj.xy[start + k, vis_ped[g]]
-            hxy = trk_xy[h, k]
-            d2 = mm.distances.norm2squared_matrix(gxy, hxy, max_d2=max_dist**2)
-            acc.update(vis_ped[g].tolist(), trk_id[h].tolist(), np.sqrt(d2))
-        res = mh.compute(acc, metrics=_METRICS, name="w").iloc[0]
+    stride = int(max(len(traj.ped_ids), int(trk_id.max(initial=0)) + 1))
+    v_order = np.argsort(vis_window, kind="stable")
+    v_first = np.searchsorted(vis_window[v_order], np.arange(len(windows) + 1))
+    t_order = np.argsort(trk_window, kind="stable")
+    t_first = np.searchsorted(trk_window[t_order], np.arange(len(windows) + 1))
+    for gi, group in enumerate(groups):
+        group = np.asarray(group, dtype=np.int64)
+        if not len(group):
+            continue
+        acc = mm.MOTAccumulator(auto_id=False)
+        for j, w in enumerate(group):  # 8 frames per window, ids namespaced by window
+            start = int(windows[w, 1])
+            v = v_order[v_first[w]:v_first[w + 1]]
+            v = v[vis_ped[v] != windows[w, 0]]
+            t = t_order[t_first[w]:t_first[w + 1]]
+            for k in range(OBS_LEN):
+                g = v[vis_ok[v, k]]
+                g = g[~np.isnan(traj.xy[start + k, vis_ped[g], 0])]  # visible only if present
+                h = t[~np.isnan(trk_xy[t, k]).any(axis=-1)]
+                d2 = mm.distances.norm2squared_matrix(traj.xy[start + k, vis_ped[g]],
+                                                      trk_xy[h, k], max_d2=max_dist**2)
+                acc.update((j * stride + vis_ped[g]).tolist(), (j * stride + trk_id[h]).tolist(),
+                           np.sqrt(d2), frameid=j * OBS_LEN + k)
+        res = mh.compute(acc, metrics=_METRICS, name="g").iloc[0]
         matched = float(res["num_matches"] + res["num_switches"])
         motp = float(res["motp"]) if matched else 0.0
-        out[i] = [res["num_objects"], res["num_matches"], res["num_switches"],
-                  res["num_false_positives"], res["num_misses"], motp * matched,
-                  res["idtp"], res["idfp"], res["idfn"]]
+        out[gi] = [res["num_objects"], res["num_matches"], res["num_switches"],
+                   res["num_false_positives"], res["num_misses"], motp * matched,
+                   res["idtp"], res["idfp"], res["idfn"]]
     return out
+
+
+def window_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
+                  which: np.ndarray, min_pixels: int = MIN_PIXELS,
+                  max_dist: float = MAX_DIST) -> np.ndarray:
+    """Return float64 [len(which), 9] counts of each window ``which`` on its own."""
+    return group_counts(traj, windows, perc, [np.array([w]) for w in np.asarray(which)],
+                        min_pixels, max_dist)
 
 
 def summarize_counts(counts: np.ndarray) -> dict[str, float | int]:

@@ -28,7 +28,7 @@ history point.
 files): every hidden ``Linear`` is followed by ``LayerNorm``.  A reference quirk comes with it:
 the goal attention scores are ``ReLU(LayerNorm(Linear(.)))`` over a size-1 axis, i.e. a
 constant, so both goal attentions are uniform.  ``layer_norm=False`` is the plain SGNet/BiTraP
-layout.  Trainable parameters: 325,196 with ``layer_norm=True``, 323,180 without.
+layout.  Trainable parameters: 246,616 with ``layer_norm=True``, 244,596 without.
 
 Speed: the 8 encoder steps are folded into the batch for the CVAE and the decoder.  The best-of-K
 loss only back-propagates through the best sample, so all K samples are decoded once without
@@ -51,8 +51,8 @@ from t2fpv_bench.batch import OBS_LEN, PRED_LEN, SceneBatch, TrainingBatch
 from t2fpv_bench.nn import MLP, gru_gates
 
 TARGET_HISTORIES = ("input", "gt")
-#: Rows (encoder-step groups x samples) per chunk of the autograd-free decoder.
-_CHUNK_ROWS = 2048
+#: Rows (encoder-step groups x samples) per thread in a chunk of the autograd-free decoder.
+_CHUNK_ROWS = 1024
 
 
 @dataclass
@@ -191,7 +191,8 @@ class SGNetPredictor(nn.Module, Predictor):
             z_all = mu_q[:, :, None] + eps * std_q[:, :, None]
             h0 = self._decoder_start(enc.dec_hidden.detach(), z_all.detach())
             off = self._decode_fast(
-                h0.reshape(a * OBS_LEN, k, -1), enc.goal_gi.detach().reshape(a * OBS_LEN, PRED_LEN, -1)
+                h0.reshape(a * OBS_LEN, k, -1),
+                enc.goal_gi.detach().reshape(a * OBS_LEN, PRED_LEN, -1),
             ).view(a, OBS_LEN, k, PRED_LEN, 2)
             err = torch.linalg.vector_norm(off - targets[:, :, None], dim=-1).sum(-1).mean(1)
             best = err.argmin(dim=1)
@@ -232,13 +233,15 @@ class SGNetPredictor(nn.Module, Predictor):
         w_goal = cell.weight_ih[:, hid:]
         h = hist.new_zeros(hist.shape[0], hid)
         states, goals = [], []
+        gi_steps = gi_x.unbind(1)
+        gi = gi_steps[0]  # the first step's goal input is zero
         for t in range(OBS_LEN):
-            gi = gi_x[:, t] if t == 0 else gi_x[:, t] + g_enc @ w_goal.t()
             h = gru_gates(gi, h, cell.weight_hh, cell.bias_hh)
             goal_h = self._goal_rollout(self.enc_to_goal_hidden(h))  # [A, 12, 24]
-            g_enc = self._attend(self.goal_to_enc(goal_h))
             states.append(h)
             goals.append(goal_h)
+            if t + 1 < OBS_LEN:
+                gi = gi_steps[t + 1] + self._attend(self.goal_to_enc(goal_h)) @ w_goal.t()
         state = torch.stack(states, dim=1)  # [A, 8, 96]
         goal_h = torch.stack(goals, dim=1)  # [A, 8, 12, 24]
         goal_traj = self.regressor(self.goal_hidden_to_traj(goal_h))
@@ -250,13 +253,13 @@ class SGNetPredictor(nn.Module, Predictor):
     def _goal_rollout(self, goal_hidden: Tensor) -> Tensor:
         """The 12 goal-estimator states [A, 12, 24], the first input being zero."""
         cell = self.goal_cell
-        gi = cell.bias_ih.expand(goal_hidden.shape[0], -1)
+        goal_input = goal_hidden.new_zeros(goal_hidden.shape)
         out = []
         for s in range(PRED_LEN):
-            goal_hidden = gru_gates(gi, goal_hidden, cell.weight_hh, cell.bias_hh)
+            goal_hidden = cell(goal_input, goal_hidden)
             out.append(goal_hidden)
             if s + 1 < PRED_LEN:
-                gi = F.linear(self.goal_hidden_to_input(goal_hidden), cell.weight_ih, cell.bias_ih)
+                goal_input = self.goal_hidden_to_input(goal_hidden)
         return torch.stack(out, dim=1)
 
     def _attend(self, goals: Tensor) -> Tensor:
@@ -291,10 +294,10 @@ class SGNetPredictor(nn.Module, Predictor):
         w_in = cell.weight_ih[:, self.goal_size :]
         h = h.reshape(g * k, hid)
         states = []
-        for s in range(PRED_LEN):
-            d = self.dec_hidden_to_input(h) @ w_in.t()
-            gi = (d.view(g, k, -1) + goal_gi[:, s, None, :]).view(g * k, -1)
-            h = gru_gates(gi, h, cell.weight_hh, cell.bias_hh)
+        # unbind once: per-step slicing would back-propagate through 12 full-size zero tensors
+        for goal_s in goal_gi.unsqueeze(1).unbind(2):  # 12 x [G, 1, 288]
+            gi = F.linear(self.dec_hidden_to_input(h), w_in).view(g, k, -1) + goal_s
+            h = gru_gates(gi.view(g * k, -1), h, cell.weight_hh, cell.bias_hh)
             states.append(h)
         out = self.regressor(torch.stack(states, dim=1))  # [G*K, 12, 2]
         return out.view(g, k, PRED_LEN, 2)
@@ -302,47 +305,48 @@ class SGNetPredictor(nn.Module, Predictor):
     def _decode_fast(self, h0: Tensor, goal_gi: Tensor) -> Tensor:
         """Same as :meth:`_decode`, without autograd, in place and in cache-sized chunks.
 
-        Per step one matrix product of the state with the stacked ``dec_hidden_to_input`` and
-        hidden-gate weights, accumulated onto the biases and the (per-group) goal part of the
-        r, z gates; ``tanh(x)`` is evaluated as ``2 sigmoid(2x) - 1`` (much faster on CPU).
+        Each gate is accumulated by matrix products straight into its own contiguous buffer
+        (start values: biases and the per-group goal part), so the step needs few elementwise
+        passes; ``tanh(x)`` is evaluated as ``2 sigmoid(2x) - 1`` (much faster on CPU than
+        torch's tanh), and ``n + z (h - n)`` as one ``lerp``.
         """
         g, k, hid = h0.shape
         cell = self.dec_cell
         lin = self.dec_hidden_to_input.first
         norm = self.dec_hidden_to_input[1] if self.layer_norm else None
         out = h0.new_empty(g, k, PRED_LEN, 2)
-        per = max(1, _CHUNK_ROWS // k)
+        per = max(1, _CHUNK_ROWS * torch.get_num_threads() // k)
         with torch.no_grad():
-            w_state = torch.cat([lin.weight, cell.weight_hh]).t().contiguous()  # [96, 384]
-            w_in = cell.weight_ih[:, self.goal_size :].t().contiguous()  # [96, 288]
-            # per group and step: [lin bias | b_hh + goal (r, z) | b_hh (n)], goal (n)
-            init = torch.cat([
-                lin.bias.expand(g, PRED_LEN, hid),
-                goal_gi[..., : 2 * hid] + cell.bias_hh[: 2 * hid],
-                cell.bias_hh[2 * hid :].expand(g, PRED_LEN, hid),
-            ], dim=-1)
-            goal_n = goal_gi[..., 2 * hid :]
+            w_lin = lin.weight.t().contiguous()
+            w_h_rz = cell.weight_hh[: 2 * hid].t().contiguous()
+            w_h_n = cell.weight_hh[2 * hid :].t().mul(2.0).contiguous()  # x2: see tanh below
+            w_i_rz = cell.weight_ih[: 2 * hid, self.goal_size :].t().contiguous()
+            w_i_n = cell.weight_ih[2 * hid :, self.goal_size :].t().mul(2.0).contiguous()
+            start_rz = goal_gi[..., : 2 * hid] + cell.bias_hh[: 2 * hid]  # [G, 12, 192]
+            start_n = goal_gi[..., 2 * hid :] * 2.0  # [G, 12, 96]
+            b_h_n = cell.bias_hh[2 * hid :] * 2.0
             for g0 in range(0, g, per):
                 g1 = min(g, g0 + per)
-                n = (g1 - g0) * k
+                gc, n = g1 - g0, (g1 - g0) * k
                 h = h0[g0:g1].reshape(n, hid)
                 states = h0.new_empty(PRED_LEN, n, hid)
-                hh = h0.new_empty(n, 4 * hid)
+                rz = h0.new_empty(n, 2 * hid)
+                cand = h0.new_empty(n, hid)
                 for s in range(PRED_LEN):
-                    hh.view(g1 - g0, k, -1).copy_(init[g0:g1, s, None, :])
-                    hh.addmm_(h, w_state)
-                    d = hh[:, :hid]
+                    d = torch.addmm(lin.bias, h, w_lin)
                     if norm is not None:
                         d = F.layer_norm(d, norm.normalized_shape, norm.weight, norm.bias,
                                          norm.eps)
-                    gi = torch.mm(d.relu_(), w_in)
-                    rz = gi[:, : 2 * hid].add_(hh[:, hid : 3 * hid]).sigmoid_()
-                    cand = gi[:, 2 * hid :]
-                    cand.view(g1 - g0, k, hid).add_(goal_n[g0:g1, s, None, :])
-                    cand.addcmul_(rz[:, :hid], hh[:, 3 * hid :])
-                    cand.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)  # tanh
-                    h = torch.sub(h, cand, out=states[s]).mul_(rz[:, hid:]).add_(cand)
+                    d = d.relu_()
+                    rz.view(gc, k, -1).copy_(start_rz[g0:g1, s, None, :])
+                    rz.addmm_(h, w_h_rz).addmm_(d, w_i_rz).sigmoid_()
+                    gh_n = torch.addmm(b_h_n, h, w_h_n)
+                    cand.view(gc, k, -1).copy_(start_n[g0:g1, s, None, :])
+                    # tanh(x) = 2 sigmoid(2x) - 1, the factor 2 being folded into the weights
+                    cand.addmm_(d, w_i_n).addcmul_(rz[:, :hid], gh_n).sigmoid_()
+                    cand.mul_(2.0).sub_(1.0)
+                    h = torch.lerp(cand, h, rz[:, hid:], out=states[s])  # n + z (h - n)
                 off = torch.addmm(self.regressor.bias, states.view(-1, hid),
                                   self.regressor.weight.t())
-                out[g0:g1] = off.view(PRED_LEN, g1 - g0, k, 2).permute(1, 2, 0, 3)
+                out[g0:g1] = off.view(PRED_LEN, gc, k, 2).permute(1, 2, 0, 3)
         return out
