@@ -83,8 +83,13 @@ def image_uniforms(seed: int, sha256: str, ego_id: int, frame_id: int,
 
 
 def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray,
-                          params: PerceptionParams) -> np.ndarray:
-    """Return the probability that each body is detected (see the module docstring)."""
+                          params: PerceptionParams,
+                          depth: np.ndarray | None = None) -> np.ndarray:
+    """Return the probability that each body is detected (see the module docstring).
+
+    ``depth`` (m, along the optical axis) adds the pixel-height factor; without it that factor
+    is 1.
+    """
     visible = np.asarray(visible, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         occ = np.clip(1.0 - visible / in_image, 0.0, 1.0)
@@ -94,6 +99,9 @@ def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.nd
     p = (params.p_detect_max * (1.0 - occ) ** params.occlusion_power
          * (1.0 - trunc) ** params.truncation_power
          * (1.0 - np.exp(-visible / params.pixel_scale)))
+    if depth is not None and params.height_px50 > 0:
+        height = params.focal_px * params.body_height / np.maximum(np.abs(depth), 1e-9)
+        p = p / (1.0 + (params.height_px50 / height) ** params.height_power)
     return np.where(visible >= params.min_pixels, p, 0.0)
 
 
@@ -109,9 +117,9 @@ def detect(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray, axis_cam
     heading [R])`` (xy and heading are meaningful where detected).
     """
     u = np.asarray(u, dtype=np.float64).reshape(-1, BODY_UNIFORMS)
-    p = detection_probability(visible, in_image, full, params)
-    detected = u[:, 0] < p
     depth = axis_cam[:, 0]
+    p = detection_probability(visible, in_image, full, params, depth)
+    detected = u[:, 0] < p
     eps = np.clip(u[:, 1:4], 1e-12, 1.0 - 1e-12)
     z = ndtri(eps)
     sd_depth = params.depth_sigma0 + params.depth_sigma_rel * np.abs(depth)

@@ -156,6 +156,8 @@ class PerceptionParams:
     min_pixels: int = 20
     pixel_scale: float = 50.0
     p_detect_max: float = 0.9
+    height_px50: float = 0.0
+    height_power: float = 4.0
     occlusion_power: float = 2.0
     truncation_power: float = 1.0
     depth_sigma0: float = 0.05
