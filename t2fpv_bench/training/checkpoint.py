@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from t2fpv_bench.atomic import atomic_path
 from t2fpv_bench.errors import BenchError
 
 #: Version of the checkpoint layout; a mismatch means "start this stage again".
@@ -66,14 +67,10 @@ def restore_rng(state: dict[str, Any]) -> None:
 
 def save_atomic(obj: dict[str, Any], path: Path) -> None:
     """Write ``obj`` with ``torch.save`` to a temporary sibling, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         torch.save(obj, fh)
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

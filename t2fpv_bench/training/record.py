@@ -10,6 +10,8 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from t2fpv_bench.atomic import write_bytes_atomic
+
 #: Version of the result-record layout (``result.json``).
 SCHEMA_VERSION = 1
 
@@ -81,15 +83,8 @@ def jsonable(value: Any) -> Any:
 
 def write_json_atomic(obj: Any, path: Path) -> None:
     """Write ``obj`` as indented JSON to a temporary sibling, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     text = json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def read_json(path: Path) -> Any:
