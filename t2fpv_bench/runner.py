@@ -157,8 +157,11 @@ def _guarded(fn: Callable[[], Any], who: str) -> Any:
 
 
 def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> str:
-    """Cache key of the default dataset built from ``raw_dir`` (raw content + builder)."""
+    """Cache key of the default dataset built from ``raw_dir``: the raw content, the source, the
+    seed, the builder version and every builder parameter (so a parameter change rebuilds)."""
     from t2fpv_bench import __version__
+    from t2fpv_bench.dataset.build import build_params
+    from t2fpv_bench.perception.params import PerceptionParams
     from t2fpv_bench.raw import SPLITS, sha256_file, split_files
 
     raw_hashes = {}
@@ -167,7 +170,8 @@ def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> st
             for path in split_files(raw_dir, fold, split):
                 raw_hashes[f"{fold}/{split}/{path.name}"] = sha256_file(path)
     blob = json.dumps({"raw": raw_hashes, "source": source, "seed": seed,
-                       "builder_version": __version__}, sort_keys=True)
+                       "builder_version": __version__,
+                       "params": build_params(source, PerceptionParams())}, sort_keys=True)
     return f"{source}-{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 
 

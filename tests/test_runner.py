@@ -257,3 +257,22 @@ def test_bad_fold_and_bad_corrector_option_are_clear(tiny_ds, tmp_path):
     with pytest.raises(RunError, match="takes no option depth"):
         _run(tiny_ds, tmp_path / "r", f"{SUP}:TinyPredictor",
              corrector=f"{SUP}:TinyCorrector", corrector_options={"depth": 3})
+
+
+def test_default_dataset_key_follows_builder_parameters(raw_dir, monkeypatch) -> None:
+    """A change of any builder parameter gives a new cache key, so a stale dataset is never
+    reused."""
+    from t2fpv_bench import runner
+    from t2fpv_bench.dataset import build
+
+    before = runner.default_dataset_key(raw_dir)
+    assert before == runner.default_dataset_key(raw_dir)
+    real = build.build_params
+
+    def changed(source, params, *args, **kwargs):
+        out = real(source, params, *args, **kwargs)
+        out["perception"] = {**out["perception"], "p_detect_max": 0.5}
+        return out
+
+    monkeypatch.setattr(build, "build_params", changed)
+    assert runner.default_dataset_key(raw_dir) != before
