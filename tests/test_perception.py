@@ -12,7 +12,13 @@ from filterpy.kalman import KalmanFilter
 
 from t2fpv_bench.perception import PerceptionParams, perceive_images, perceive_windows
 from t2fpv_bench.perception.camera import headings, project, to_camera, to_world
-from t2fpv_bench.perception.detector import detection_probability, image_uniforms, pair_normal
+from t2fpv_bench.perception.detector import (
+    BODY_UNIFORMS,
+    detect,
+    detection_probability,
+    image_uniforms,
+    pair_normal,
+)
 from t2fpv_bench.perception.params import step_seconds
 from t2fpv_bench.perception.render import render_view
 from t2fpv_bench.perception.tracker import kalman_model, kf_predict, kf_update, track_windows
@@ -194,7 +200,8 @@ def test_detections_do_not_depend_on_which_images_are_asked_or_their_order() -> 
 
 
 def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None:
-    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=0.0)
+    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=0.0,
+                                 p_detect_max=0.95, detect_pair_share=0.0)
     n = 400
     errs = {}
     for d in (4.0, 16.0):
@@ -210,6 +217,29 @@ def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None
     assert errs[16.0][1] < 0.5 * errs[16.0][0]  # lateral error much smaller than depth error
 
 
+def test_detectability_correlates_misses_of_a_pair_and_keeps_the_recall() -> None:
+    pairs, frames = 400, 8
+    rows = pairs * frames
+    big = np.full(rows, 5000.0)
+    axis = np.tile([[6.0, 0.0]], (rows, 1))
+    zeros = np.zeros(rows)
+    u = np.random.default_rng(0).random((rows, BODY_UNIFORMS))
+    d = np.repeat(np.random.default_rng(1).standard_normal(pairs), frames)
+    p = detection_probability(big, big, big, P)[0]
+    hits = {}
+    for share in (0.0, 0.6, 1.0):
+        params = dataclasses.replace(P, detect_pair_share=share)
+        found, _, _ = detect(big, big, big, axis, zeros, np.zeros((rows, 2)), zeros, u, zeros,
+                             params, d)
+        hits[share] = found.reshape(pairs, frames).sum(axis=1)
+        assert found.mean() == pytest.approx(p, abs=0.05)  # the same recall per image
+    assert set(np.unique(hits[1.0])) <= {0, frames}  # all or nothing per pair
+    assert hits[0.6].var() > 2.0 * hits[0.0].var()  # more dispersed than independent frames
+    np.testing.assert_array_equal(  # without the latent every image is independent
+        detect(big, big, big, axis, zeros, np.zeros((rows, 2)), zeros, u, zeros, P)[0],
+        u[:, 0] < p)
+
+
 def test_depth_bias_is_kept_per_ego_and_pedestrian() -> None:
     z = pair_normal(0, "ab" * 32, np.repeat(np.arange(200), 200), np.tile(np.arange(200), 200))
     assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
@@ -221,7 +251,8 @@ def test_depth_bias_is_kept_per_ego_and_pedestrian() -> None:
         0, "ab" * 32, np.array([3]), np.array([4]))
     # with all of the depth variance in the bias, one ego sees one pedestrian at a fixed offset
     params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=1.0,
-                                 lateral_sigma0=0.0, lateral_sigma_rel=0.0)
+                                 lateral_sigma0=0.0, lateral_sigma_rel=0.0,
+                                 detect_pair_share=0.0)
     n = 50
     xy = np.zeros((n, 2, 2))
     xy[:, 1] = [8.0, 0.0]

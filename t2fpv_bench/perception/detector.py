@@ -1,13 +1,19 @@
 """Simulated monocular 3D pedestrian detector on the rendered visibility.
 
 For every body drawn in an ego image the detector fires with probability
-``p_detect_max * (1 - occlusion) ** occlusion_power * (1 - truncation) ** truncation_power *
+``p = p_detect_max * (1 - occlusion) ** occlusion_power * (1 - truncation) ** truncation_power *
 (1 - exp(-visible / pixel_scale))`` (zero below ``min_pixels`` visible pixels), where
 ``occlusion = 1 - visible / in_image`` and ``truncation = 1 - in_image / full`` (the part of the
-silhouette cut off by the image border).  A detection is the body's ground position, perturbed
-in the camera frame: Gaussian depth error with standard deviation ``depth_sigma0 +
-depth_sigma_rel * depth`` (monocular depth is weak) and lateral error ``lateral_sigma0 +
-lateral_sigma_rel * depth``, then mapped back to the world.  A share ``depth_bias_share`` of the
+silhouette cut off by the image border).  Misses are correlated over time: the detector fires
+where ``sqrt(r) * d + sqrt(1 - r) * z < Phi^-1(p)`` (``r = detect_pair_share``), with ``d`` a
+standard normal "detectability" an ego keeps for one pedestrian (contrast, clothing, pose: a
+detector misses a given person consistently) and ``z`` drawn anew per image, so every image
+keeps the probability ``p`` while a pair is detected mostly in all or in few frames.
+
+A detection is the body's ground position, perturbed in the camera frame: Gaussian depth
+error with standard deviation ``depth_sigma0 + depth_sigma_rel * depth`` (monocular depth is
+weak) and lateral error ``lateral_sigma0 + lateral_sigma_rel * depth``, then mapped back to the
+world.  A share ``depth_bias_share`` of the
 depth error variance is a bias that an ego keeps for one pedestrian (a monocular detector
 misjudges a given person's size consistently), the rest is drawn anew every frame.  Its
 heading is the body's GT heading plus Gaussian noise, reversed with probability
@@ -20,9 +26,9 @@ Randomness: every (ego, frame) image has its own generator, seeded from
 the image's uniforms in a fixed layout (``PAIR_UNIFORMS`` for the false positives, then
 ``BODY_UNIFORMS`` per other pedestrian present in the frame, in column order), so the result of
 an image depends only on that key and the scene, never on which windows, workers or order
-asked for it.  The per-(ego, pedestrian) depth bias is a standard normal computed by a
-counter-based hash (splitmix64) of ``(seed, sha256, ego id, pedestrian id)``, equally
-independent of order.
+asked for it.  The per-(ego, pedestrian) depth bias and detectability are standard normals
+computed by a counter-based hash (splitmix64) of ``(seed, sha256, ego id, pedestrian id)`` (with
+a different salt each), equally independent of order.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ PAIR_UNIFORMS = 1 + FP_SLOTS * _FP_UNIFORMS
 BODY_UNIFORMS = 5
 
 _MASK64 = (1 << 64) - 1
+#: :func:`pair_normal` salt of the per-(ego, pedestrian) detectability.
+DETECT_SALT = 0x5EED_DE7EC7
 
 
 def _splitmix64(x: np.ndarray) -> np.ndarray:
@@ -56,10 +64,18 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
     return x ^ (x >> np.uint64(31))
 
 
-def pair_normal(seed: int, sha256: str, ego_id: np.ndarray, ped_id: np.ndarray) -> np.ndarray:
-    """Standard normal per (ego id, pedestrian id), a pure function of the key (vectorised)."""
+def pair_normal(seed: int, sha256: str, ego_id: np.ndarray, ped_id: np.ndarray,
+                salt: int = 0) -> np.ndarray:
+    """Standard normal per (ego id, pedestrian id), a pure function of the key (vectorised).
+
+    Different ``salt`` values give independent normals for the same key (0: the depth bias,
+    :data:`DETECT_SALT`: the detectability).
+    """
     base = _splitmix64(np.array([(int(sha256[:16], 16) ^ (int(seed) & _MASK64))],
-                                dtype=np.uint64))[0]
+                                dtype=np.uint64))
+    if salt:
+        base = _splitmix64(base ^ np.uint64(int(salt) & _MASK64))
+    base = base[0]
     with np.errstate(over="ignore"):
         e = np.asarray(ego_id).astype(np.int64).astype(np.uint64)
         p = np.asarray(ped_id).astype(np.int64).astype(np.uint64)
@@ -83,13 +99,8 @@ def image_uniforms(seed: int, sha256: str, ego_id: int, frame_id: int,
 
 
 def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray,
-                          params: PerceptionParams,
-                          depth: np.ndarray | None = None) -> np.ndarray:
-    """Return the probability that each body is detected (see the module docstring).
-
-    ``depth`` (m, along the optical axis) adds the pixel-height factor; without it that factor
-    is 1.
-    """
+                          params: PerceptionParams) -> np.ndarray:
+    """Return the probability that each body is detected (see the module docstring)."""
     visible = np.asarray(visible, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         occ = np.clip(1.0 - visible / in_image, 0.0, 1.0)
@@ -99,27 +110,33 @@ def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.nd
     p = (params.p_detect_max * (1.0 - occ) ** params.occlusion_power
          * (1.0 - trunc) ** params.truncation_power
          * (1.0 - np.exp(-visible / params.pixel_scale)))
-    if depth is not None and params.height_px50 > 0:
-        height = params.focal_px * params.body_height / np.maximum(np.abs(depth), 1e-9)
-        p = p / (1.0 + (params.height_px50 / height) ** params.height_power)
     return np.where(visible >= params.min_pixels, p, 0.0)
 
 
 def detect(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray, axis_cam: np.ndarray,
            gt_heading: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray, u: np.ndarray,
-           bias: np.ndarray, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
+           bias: np.ndarray, params: PerceptionParams,
+           detectability: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray]:
     """Detect bodies (one row each) given their uniforms ``u`` [R, BODY_UNIFORMS].
 
     ``axis_cam`` [R, 2] is the body's (depth, lateral) in its camera, ``cam_xy`` [R, 2] and
     ``cam_yaw`` [R] that camera's pose, ``bias`` [R] the standard normal depth bias of the
-    (ego, pedestrian) pair (:func:`pair_normal`).  Returns ``(detected bool [R], xy [R, 2],
+    (ego, pedestrian) pair (:func:`pair_normal`), ``detectability`` [R] the pair's standard
+    normal detectability (:func:`pair_normal` with :data:`DETECT_SALT`; without it every
+    image's detection is independent).  Returns ``(detected bool [R], xy [R, 2],
     heading [R])`` (xy and heading are meaningful where detected).
     """
     u = np.asarray(u, dtype=np.float64).reshape(-1, BODY_UNIFORMS)
+    p = detection_probability(visible, in_image, full, params)
+    r = params.detect_pair_share
+    if detectability is not None and r > 0:
+        z_det = (math.sqrt(r) * np.asarray(detectability, dtype=np.float64)
+                 + math.sqrt(1.0 - r) * ndtri(np.clip(u[:, 0], 1e-12, 1.0 - 1e-12)))
+        detected = (z_det < ndtri(np.clip(p, 1e-300, 1.0))) & (p > 0)
+    else:
+        detected = u[:, 0] < p
     depth = axis_cam[:, 0]
-    p = detection_probability(visible, in_image, full, params, depth)
-    detected = u[:, 0] < p
     eps = np.clip(u[:, 1:4], 1e-12, 1.0 - 1e-12)
     z = ndtri(eps)
     sd_depth = params.depth_sigma0 + params.depth_sigma_rel * np.abs(depth)

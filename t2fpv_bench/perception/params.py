@@ -31,36 +31,74 @@ class PerceptionParams:
 
     Calibration.  Camera and body values are the paper's (section IV-A) or plain human sizes.
     The detector and tracker values were set once, for all folds, so that the TEST splits of
-    the ``sim`` dataset resemble the paper's Table IV.  Procedure: start from physically
-    plausible values (DD3D-like recall and a depth error of several % of the distance), then
-    perceive + assemble the 5 test splits and compare; the changes that moved the statistics
-    were: ``depth_bias_share`` 0 -> 0.9 (per-frame independent depth noise made the tracker
-    switch identities between neighbours far more than a real detector, whose depth error is
-    mostly a per-person scale bias: FPV error rate -0.05..-0.08 on every fold, zara1 det ADE
-    1.23 -> 1.10), ``p_detect_max`` 0.95 -> 0.9 and ``depth_sigma_rel`` 0.08 -> 0.09.  Tried and
-    rejected (no fold improved, or others got worse): ``truncation_power`` 3,
-    ``occlusion_power`` 3-4, ``track_box_size`` 0.7-0.8, ``iou_threshold`` 0.1, ``max_age`` 1,
-    ``process_noise`` 0.3, ``measurement_sigma`` 0.3.
+    the ``sim`` dataset resemble the paper's Table IV.  Targets: FPV error rate and det ADE
+    within +-35 % of the paper on >= 4 of 5 folds, dets per ego within a factor 2 on >= 4 of 5.
 
-    Result (seed 0), paper in brackets; with seed 1 every rate and ADE moves by <= 0.04
-    except the eth det ADE (2.16: eth has only 43 detections):
+    Round 1.  Start from physically plausible values (DD3D-like recall and a depth error of
+    several % of the distance), then perceive + assemble the 5 test splits and compare; the
+    changes that moved the statistics were: ``depth_bias_share`` 0 -> 0.9 (per-frame
+    independent depth noise made the tracker switch identities between neighbours far more
+    than a real detector, whose depth error is mostly a per-person scale bias: FPV error rate
+    -0.05..-0.08 on every fold, zara1 det ADE 1.23 -> 1.10), ``p_detect_max`` 0.95 -> 0.9 and
+    ``depth_sigma_rel`` 0.08 -> 0.09.  Tried and rejected (no fold improved, or others got
+    worse): ``truncation_power`` 3, ``occlusion_power`` 3-4, ``track_box_size`` 0.7-0.8,
+    ``iou_threshold`` 0.1, ``max_age`` 1, ``process_noise`` 0.3, ``measurement_sigma`` 0.3.
+    That left dets per ego at 1.42 (2.28x the paper) on zara1 and 1.68 (2.52x) on zara2.
+
+    Round 2 (dets per ego).  The assembly matches every GT candidate of a window to any track
+    with >= 3 points (Hungarian, no distance gate), so a window yields about min(candidates,
+    tracks) detections, and on zara/hotel/eth there are more tracks (people not present in all
+    20 frames) than candidates.  Fewer detections therefore need fewer tracks, and every way of
+    getting them that leaves the candidates' own tracks fragmented lets other people's tracks
+    take their place, which raises det ADE.  Measured (test splits, seed 0):
+
+    * A maximum useful range (a factor ``1 / (1 + (h50 / h) ** 4)`` on the pixel height ``h``
+      of the body, ``h50`` 30 and 45 px, i.e. 50 % recall at 21 m / 14 m), a larger
+      ``min_pixels`` (100, 200) or ``pixel_scale`` (150, 300): dets per ego -1..-4 % on every
+      fold; the detected people in these scenes are nearly all within 14 m and hundreds of
+      pixels large.  Rejected (no effect).
+    * ``min_hits`` 3: no change at all (a track with >= 3 points has >= 3 hits).  ``min_hits``
+      4 (+ ``p_detect_max`` 0.8, ``occlusion_power`` 1): dets per ego in a factor 2 on 5 of 5,
+      but eth det ADE 2.6-3.8 (1.3-1.9x) over seeds 0-3 and hotel FPV error rate 0.31 (0.61x):
+      candidates lose their own 3-point tracks to other people's.  Rejected.
+    * Lower per-frame recall alone (``p_detect_max`` 0.7 / 0.55): zara1 FPV error rate 1.5x /
+      1.75x and eth det ADE 1.5x / 1.7x before zara2 gets into a factor 2.  Rejected.
+      ``truncation_power`` 4: det ADE 1.4x on eth and zara2.  Rejected.
+    * Correlated misses (``detect_pair_share``): a monocular detector misses a given person
+      consistently (contrast, clothing, pose), so a pedestrian is tracked in most of the frames
+      or hardly at all, not in scattered frames.  This removes whole tracks without
+      fragmenting the others and lowers the FPV error rate, which lets ``p_detect_max`` come
+      down.  Grid (seed 0): share 0.5-0.9 x ``p_detect_max`` 0.5-0.8; 0.9/0.6 gets every fold
+      into the dets/ego band but zara2 det ADE 1.54 (1.46x) and eth 2.81; 0.8/0.65 zara2 ADE
+      1.44; 0.7/0.68 passes on seed 0 but eth ADE 2.89 on seed 1; 0.6/0.72 and 0.6/0.70 pass on
+      seeds 0 and 1.  Kept: ``detect_pair_share`` 0.6, ``p_detect_max`` 0.9 -> 0.7 (the
+      probability for one image of a fully visible, large body at the detector's operating
+      threshold; the paper's AP is over all thresholds).  ``depth_sigma_rel`` 0.09 -> 0.06
+      brings zara2 det ADE from 1.41 (1.35x, on the limit) to 1.36 and univ from 1.20 to 1.13
+      (6 % of the distance, 0.3 m at 5 m, is within the usual monocular pedestrian depth
+      error).  ``false_positive_rate`` 0.02 and ``occlusion_power`` 1 changed nothing that
+      mattered.
+
+    Result (seed 0), paper in brackets:
 
     =====  ===============  =============  ==================================
     fold   FPV error rate   det ADE (m)    dets per ego (num dets)
     =====  ===============  =============  ==================================
-    eth    0.47 (0.44)      2.46 (2.05)    0.24 (0.33)   43 (60)
-    hotel  0.36 (0.51)      1.54 (2.03)    0.83 (0.43)   874 (449)
-    univ   0.43 (0.45)      1.19 (1.13)    4.08 (4.93)   99,187 (120,072)
-    zara1  0.34 (0.28)      1.14 (0.64)    1.42 (0.62)   3,193 (3,686)
-    zara2  0.35 (0.32)      1.28 (1.05)    1.68 (0.67)   9,826 (11,775)
+    eth    0.52 (0.44)      2.44 (2.05)    0.23 (0.33)   41 (60)
+    hotel  0.35 (0.51)      1.74 (2.03)    0.75 (0.43)   793 (449)
+    univ   0.42 (0.45)      1.13 (1.13)    3.16 (4.93)   76,996 (120,072)
+    zara1  0.35 (0.28)      1.25 (0.64)    1.18 (0.62)   2,649 (3,686)
+    zara2  0.35 (0.32)      1.36 (1.05)    1.36 (0.67)   7,955 (11,775)
     =====  ===============  =============  ==================================
 
-    Error rate within +-35 % of the paper on 5 of 5 folds, det ADE on 4 of 5 (zara1 is 1.8x:
+    Error rate within +-35 % of the paper on 5 of 5 folds, det ADE on 4 of 5 (zara1 is 1.95x:
     the paper's zara1 detector is far better than on the other scenes, AP_BEV 90 vs 43-74,
-    which one geometric model cannot reproduce), dets per ego within a factor 2 on 3 of 5:
-    for zara1/zara2 the paper counts 2.6x/3.0x more egos (scenes) than the reference window
-    rule gives on these files (eth, hotel and univ match exactly), while the number of
-    detections themselves is within 15 % (zara1 0.87x, zara2 0.83x).
+    which one geometric model cannot reproduce), dets per ego within a factor 2 on 4 of 5
+    (zara1 1.89x; zara2 2.04x: the paper counts 2.6x/3.0x more egos (scenes) on zara1/zara2
+    than the reference window rule gives on these files, eth, hotel and univ match exactly).
+    Seeds 1 and 2 also pass all three targets; the tightest margins are the eth det ADE
+    (2.74 / 2.59, limit 2.77; eth has only about 40 detections), the hotel FPV error rate
+    (0.38 / 0.37, limit 0.33) and zara1 dets per ego (1.88x / 1.89x).
 
     Camera (paper section IV-A: 18 mm lens on a 36x24 mm sensor, 640x480, zero lens shift,
     mounted 1.6 m above the pedestrian's base, looking along the direction of travel):
@@ -96,16 +134,21 @@ class PerceptionParams:
             a 20-pixel sliver).
         pixel_scale: Detection probability factor ``1 - exp(-visible / pixel_scale)`` for small
             bodies (at 100 px, the paper's visibility threshold, the factor is 0.86).
-        p_detect_max: Detection probability of a fully visible, large body (AP_2D of DD3D in
-            the paper is 0.91-0.97).
+        p_detect_max: Detection probability, in one image, of a fully visible, large body
+            (0.7 from the calibration above; AP_2D of DD3D in the paper is 0.91-0.97, but AP
+            integrates over all score thresholds).
         occlusion_power: Exponent ``a`` of ``(1 - occlusion) ** a`` (occlusion = 1 - visible /
             in_image).  Misses grow quickly with occlusion.
         truncation_power: Exponent ``b`` of ``(1 - truncation) ** b`` (truncation = 1 -
             in_image / full, the part cut off by the image border).
+        detect_pair_share: Share (0..1) of the variance of the latent detection variable
+            that an ego keeps for one pedestrian (its detectability); the rest is drawn anew
+            each image.  Each image keeps its detection probability, but misses of a pair are
+            correlated over the window (0.6, from the calibration above).
         depth_sigma0: Depth error standard deviation at zero distance (m).
         depth_sigma_rel: Growth of the depth error standard deviation per metre of depth
             (monocular 3D detection is weak in depth; AP_BEV is about half of AP_2D in the
-            paper).  9 % of the distance (0.5 m at 5 m), from the calibration above.
+            paper).  6 % of the distance (0.35 m at 5 m), from the calibration above.
         depth_bias_share: Share (0..1) of the depth error variance that is a bias an ego keeps
             for one pedestrian; the rest is drawn anew each frame.
         lateral_sigma0: Lateral (image-plane) error standard deviation at zero distance (m).
@@ -137,7 +180,7 @@ class PerceptionParams:
             velocity model (filterpy ``Q_discrete_white_noise``); 1.0 lets a walker change
             speed by about 1 m/s within a second.
         measurement_sigma: Standard deviation (m) of the isotropic measurement noise ``R``,
-            the detector's typical error at 5 m (0.5 m).
+            the detector's depth error at 7.5 m (0.05 + 0.06 * 7.5 = 0.5 m).
         init_velocity_sigma: Standard deviation (m/s) of the initial velocity of a new track
             (1.5 m/s: a new track may walk in any direction at a normal pace).
     """
@@ -155,13 +198,12 @@ class PerceptionParams:
 
     min_pixels: int = 20
     pixel_scale: float = 50.0
-    p_detect_max: float = 0.9
-    height_px50: float = 0.0
-    height_power: float = 4.0
+    p_detect_max: float = 0.7
+    detect_pair_share: float = 0.6
     occlusion_power: float = 2.0
     truncation_power: float = 1.0
     depth_sigma0: float = 0.05
-    depth_sigma_rel: float = 0.09
+    depth_sigma_rel: float = 0.06
     depth_bias_share: float = 0.9
     lateral_sigma0: float = 0.03
     lateral_sigma_rel: float = 0.01
@@ -186,7 +228,8 @@ class PerceptionParams:
             if not getattr(self, name) > 0:
                 raise ValueError(f"PerceptionParams.{name} must be > 0, got "
                                  f"{getattr(self, name)!r}")
-        for name in ("p_detect_max", "heading_flip_prob", "depth_bias_share"):
+        for name in ("p_detect_max", "heading_flip_prob", "depth_bias_share",
+                     "detect_pair_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"PerceptionParams.{name} must be in [0, 1], got "
                                  f"{getattr(self, name)!r}")

@@ -15,6 +15,7 @@ import numpy as np
 from t2fpv_bench.perception.camera import headings, to_camera
 from t2fpv_bench.perception.detector import (
     BODY_UNIFORMS,
+    DETECT_SALT,
     PAIR_UNIFORMS,
     detect,
     false_positives,
@@ -127,8 +128,10 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
                 in_image[rows] = inn
                 full[rows] = ful
         bias = pair_normal(seed, traj.sha256, traj.ped_ids[eg[lq]], traj.ped_ids[ped])
+        latent = pair_normal(seed, traj.sha256, traj.ped_ids[eg[lq]], traj.ped_ids[ped],
+                             salt=DETECT_SALT)
         found, dxy, dhd = detect(visible, in_image, full, axis, yaw[rw[lq], ped], cam_xy[lq],
-                                 cam_yaw[lq], u_body, bias, params)
+                                 cam_yaw[lq], u_body, bias, params, latent)
         fp_q, fp_xy, fp_hd = false_positives(u_pair, cam_xy, cam_yaw, params)
         keep_fp = cam_ok[fp_q]
         fp_q, fp_xy, fp_hd = fp_q[keep_fp], fp_xy[keep_fp], fp_hd[keep_fp]
