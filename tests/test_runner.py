@@ -16,9 +16,9 @@ from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.metrics import fold_average, history_error, min_ade_fde, summarize
 from t2fpv_bench.pipeline import impute_history, run_inference
 from t2fpv_bench.runner import RunConfig, RunError, run
+from t2fpv_bench.training.checkpoint import load_checkpoint
 from t2fpv_bench.training.loop import TrainingFailed
 from t2fpv_bench.training.profiles import Profile
-from t2fpv_bench.training.checkpoint import load_checkpoint
 
 SUP = "test_runner_support"
 
