@@ -115,10 +115,7 @@ class SceneBatch:
         start = np.asarray(_to_numpy(self.scene_start), dtype=np.int64)
         if scenes.size and (scenes.min() < 0 or scenes.max() >= len(start) - 1):
             raise IndexError(f"scene numbers must lie in [0, {len(start) - 1}), got {scenes}")
-        lengths = start[scenes + 1] - start[scenes]
-        new_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-        # row r of the new batch is old row start[scene] + (r - new_start[scene position])
-        rows = np.repeat(start[scenes] - new_start[:-1], lengths) + np.arange(new_start[-1])
+        rows, new_start = scene_rows(start, scenes)
         out = {}
         for f in fields(self):
             arr = getattr(self, f.name)
@@ -143,6 +140,18 @@ class TrainingBatch(SceneBatch):
 
     def __getattr__(self, name: str) -> Any:
         raise AttributeError(name)
+
+
+def scene_rows(scene_start: Any, scenes: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Return the rows of ``scenes`` (in that order) under offsets ``scene_start``, and the
+    offsets of the selection."""
+    start = np.asarray(scene_start, dtype=np.int64)
+    scenes = np.asarray(scenes, dtype=np.int64).reshape(-1)
+    lengths = start[scenes + 1] - start[scenes]
+    new_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    # row r of the selection is old row start[scene] + (r - new_start[scene position])
+    rows = np.repeat(start[scenes] - new_start[:-1], lengths) + np.arange(new_start[-1])
+    return rows, new_start
 
 
 def _is_torch(value: Any) -> bool:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from t2fpv_bench.batch import SceneBatch, TrainingBatch
+from t2fpv_bench.batch import SceneBatch, TrainingBatch, scene_rows
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.training.checkpoint import (
@@ -191,15 +191,6 @@ def open_dataset(dataset: Path | None, raw: Path | None, workers: int = 1,
 
         build_dataset(raw_dir, path, source="sim", seed=0, workers=workers, progress=progress)
     return Dataset.open(path)
-
-
-def scene_rows(scene_start: np.ndarray, scenes: np.ndarray) -> np.ndarray:
-    """Row numbers of ``scenes`` (in that order) for a batch with offsets ``scene_start``."""
-    start = np.asarray(scene_start, dtype=np.int64)
-    scenes = np.asarray(scenes, dtype=np.int64)
-    lengths = start[scenes + 1] - start[scenes]
-    offsets = np.repeat(start[scenes] - (np.cumsum(lengths) - lengths), lengths)
-    return offsets + np.arange(int(lengths.sum()), dtype=np.int64)
 
 
 def _subset(num_scenes: int, cap: int | None, seed: int) -> np.ndarray | None:
@@ -499,7 +490,7 @@ class _RunContext:
 
         def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
             batch = tb_t.select_scenes(scenes)
-            hist = base_t[torch.as_tensor(scene_rows(start, scenes))]
+            hist = base_t[torch.as_tensor(scene_rows(start, scenes)[0])]
             losses: dict[str, torch.Tensor] = {}
             if trains_corrector:
                 label = _label(corrector)
@@ -512,23 +503,24 @@ class _RunContext:
                 losses[pred_label] = _guarded(lambda: predictor.loss(batch, hist), pred_label)
             return losses
 
-        val = self.ds.split(fold, "val")
-        subset = _subset(val.num_scenes, self.profile.max_val_scenes, self.seed)
-        val_batch = val.scene_batch(subset)
-        rows = np.arange(val.num_agents) if subset is None else scene_rows(
-            val.arrays["scene_start"], subset)
-        val_gt = np.asarray(val.arrays["gt_fut"])[rows]
+        val_truth = self.validation_batch(fold)
+        val_batch, val_gt = val_truth.inference(), val_truth.gt_fut
 
         def validate() -> float:
             pred = _guarded(lambda: run_inference(val_batch, imputer, predictor, corrector,
                                                   k=K, seed=self.seed), pred_label)
-            pred = _check_predictions(pred, len(rows), predictor)
+            pred = _check_predictions(pred, val_batch.num_agents, predictor)
             ade, _ = metrics.min_ade_fde(pred, val_gt)
             return float(np.mean(ade))
 
         return train_stage(modules, tb.num_scenes, step, validate, self.settings, self.seed,
                            self.run_dir / "checkpoints" / f"{fold}.pt", self.fingerprint,
                            f"fold {fold}", self.config.progress)
+
+    def validation_batch(self, fold: str) -> TrainingBatch:
+        """The fold's model-selection scenes (the profile's fixed seeded subset of val)."""
+        val = self.ds.split(fold, "val")
+        return val.training_batch(_subset(val.num_scenes, self.profile.max_val_scenes, self.seed))
 
     def train_imputer(self, fold: str, imputer: torch.nn.Module) -> dict[str, Any]:
         """Train a trainable imputer on ``fold`` (or load it from the cache)."""
@@ -563,13 +555,8 @@ class _RunContext:
 
         train = self.ds.split(fold, "train")
         tb_t = train.training_batch().to_torch()
-        val = self.ds.split(fold, "val")
-        subset = _subset(val.num_scenes, self.profile.max_val_scenes, self.seed)
-        val_batch = val.scene_batch(subset)
-        rows = np.arange(val.num_agents) if subset is None else scene_rows(
-            val.arrays["scene_start"], subset)
-        gt_hist = np.asarray(val.arrays["gt_hist"])[rows]
-        valid = np.asarray(val.arrays["valid"])[rows]
+        val_truth = self.validation_batch(fold)
+        val_batch, gt_hist, valid = val_truth.inference(), val_truth.gt_hist, val_truth.valid
 
         def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
             batch = tb_t.select_scenes(scenes)

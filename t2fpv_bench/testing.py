@@ -66,6 +66,7 @@ from t2fpv_bench.batch import (
     GroundTruthUnavailable,
     SceneBatch,
     TrainingBatch,
+    scene_rows,
 )
 from t2fpv_bench.interp import fill_linear
 
@@ -731,17 +732,10 @@ def _expect_kept(out: np.ndarray, batch: SceneBatch, mask: np.ndarray, check: st
         )
 
 
-def _scene_rows(scene_start: np.ndarray, scenes: np.ndarray) -> np.ndarray:
-    start = np.asarray(scene_start, dtype=np.int64)
-    lengths = start[scenes + 1] - start[scenes]
-    offsets = np.concatenate([[0], np.cumsum(lengths)])
-    return np.repeat(start[scenes] - offsets[:-1], lengths) + np.arange(offsets[-1])
-
-
 def _expect_layout_independent(subject: _Subject, kind: str, batch: SceneBatch,
                                scenes: np.ndarray, check: str, what: str) -> None:
     """The outputs for ``batch.select_scenes(scenes)`` are the matching rows of the full one."""
-    rows = _scene_rows(_np(batch.scene_start), scenes)
+    rows, _ = scene_rows(_np(batch.scene_start), scenes)
     part = batch.select_scenes(scenes)
     k = LAYOUT_SAMPLES if kind == "predictor" else 20
     full = _output(subject, kind, batch, check, k=k)[rows]

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from t2fpv_bench.batch import SceneBatch, TrainingBatch
+from t2fpv_bench.batch import SceneBatch, TrainingBatch, scene_rows
 from t2fpv_bench.dataset.format import (
     AGENT_ARRAYS,
     FORMAT_VERSION,
@@ -105,10 +105,7 @@ class SplitData:
         scenes = np.asarray(scenes, dtype=np.int64).reshape(-1)
         if scenes.size and (scenes.min() < 0 or scenes.max() >= self.num_scenes):
             raise IndexError(f"scene index out of range 0..{self.num_scenes - 1}")
-        lengths = start[scenes + 1] - start[scenes]
-        offsets = np.repeat(start[scenes] - np.cumsum(lengths) + lengths, lengths)
-        rows = offsets + np.arange(int(lengths.sum()))
-        return rows, np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        return scene_rows(start, scenes)
 
     def scene_batch(self, scenes: Any = None) -> SceneBatch:
         """Return the inference batch (no ground truth) of the given scenes (default: all)."""
