@@ -18,6 +18,20 @@ def _raw_dir() -> Path | None:
     return guess if guess.is_dir() else None
 
 
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test gets its own cache directory, so no test reads or fills the user's cache."""
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
+
+
+@pytest.fixture(scope="module")
+def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small built dataset with holes punched in its detection histories (runner tests)."""
+    import test_runner_support
+
+    return test_runner_support.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
+
+
 @pytest.fixture(scope="session")
 def raw_dir() -> Path:
     """The shared raw ETH/UCY split files (Social GAN layout)."""

@@ -16,16 +16,6 @@ from t2fpv_bench.runner import open_dataset
 SUP = "test_runner_support"
 
 
-@pytest.fixture(scope="module")
-def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return S.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
-
-
 def _args(ds: Path, out: Path, *extra: str) -> list[str]:
     return ["run", "--imputer", "linear", "--predictor", f"{SUP}:TinyPredictor",
             "--profile", "smoke", "--dataset", str(ds), "--out", str(out), "--no-progress",

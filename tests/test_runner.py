@@ -23,16 +23,6 @@ from t2fpv_bench.training.profiles import Profile
 SUP = "test_runner_support"
 
 
-@pytest.fixture(scope="module")
-def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return S.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
-
-
 def _run(ds: Path, out: Path | None, predictor: str, **kw: object) -> dict:
     cfg = RunConfig(imputer=kw.pop("imputer", "linear"), predictor=predictor, dataset=ds,
                     out=out, profile=kw.pop("profile", "smoke"),
