@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from t2fpv_bench.batch import OBS_LEN, PRED_LEN
+from t2fpv_bench.batch import OBS_LEN, PRED_LEN, scene_rows
 from t2fpv_bench.dataset.windows import SEQ_LEN, full_track_mask
 from t2fpv_bench.interp import fill_linear
 from t2fpv_bench.raw import RawTrajectories
@@ -57,19 +57,9 @@ class Scenes:
         """Number of scenes."""
         return len(self.scene_start) - 1
 
-    def rows_of(self, scenes: np.ndarray) -> np.ndarray:
-        """Return the row indices of the given scenes, in order."""
-        scenes = np.asarray(scenes, dtype=np.int64)
-        lengths = self.scene_start[scenes + 1] - self.scene_start[scenes]
-        offsets = np.repeat(self.scene_start[scenes] - np.cumsum(lengths) + lengths, lengths)
-        return offsets + np.arange(int(lengths.sum()))
-
     def select(self, scenes: np.ndarray) -> Scenes:
         """Return the given scenes, in the given order."""
-        scenes = np.asarray(scenes, dtype=np.int64)
-        rows = self.rows_of(scenes)
-        lengths = self.scene_start[scenes + 1] - self.scene_start[scenes]
-        start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        rows, start = scene_rows(self.scene_start, scenes)
         out: dict[str, Any] = {"scene_start": start}
         for f in fields(self):
             if f.name != "scene_start":
