@@ -41,17 +41,20 @@ def impute_history(
     corrector: Corrector | None = None,
     batch_scenes: int = 256,
     progress: bool = False,
+    postprocess: bool = True,
 ) -> np.ndarray:
     """Return the final history [A, 8, 2] float64: ``postprocess(correct(impute(batch)))``.
 
     ``data`` is a ``SplitData`` (anything with ``scene_batch()``) or a
     :class:`~t2fpv_bench.batch.SceneBatch` (a ``TrainingBatch`` is reduced to its inference view).
+    ``postprocess=False`` stops before the imputer's post-processing (the harness does that when
+    a corrector is trained between imputation and post-processing).
     """
     batch = _scene_batch(data)
     out = np.empty((batch.num_agents, OBS_LEN, 2), dtype=np.float64)
     with _inference_mode(imputer, corrector):
         for _, (r0, r1), chunk in _chunks(batch, batch_scenes, progress, "impute"):
-            out[r0:r1] = _history(chunk, imputer, corrector)
+            out[r0:r1] = _history(chunk, imputer, corrector, postprocess)
     return out
 
 
@@ -65,11 +68,14 @@ def run_inference(
     batch_scenes: int = 256,
     progress: bool = False,
     out: np.ndarray | None = None,
+    history_out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Return K sampled futures [A, k, 12, 2] float32 (world metres) for every agent of ``data``.
 
     ``data`` is a ``SplitData`` or a :class:`~t2fpv_bench.batch.SceneBatch`.  ``out``, when
-    given, is a float32 [A, k, 12, 2] array to fill (and return) instead of a new one.  A plugin
+    given, is a float32 [A, k, 12, 2] array to fill (and return) instead of a new one;
+    ``history_out``, when given, an [A, 8, 2] array that receives the final history the
+    predictor was given (what :func:`impute_history` returns).  A plugin
     that raises, or returns a wrong shape or NaN/Inf, gives a
     :class:`~t2fpv_bench.errors.PluginError` naming the plugin.
     """
@@ -84,6 +90,8 @@ def run_inference(
     with _inference_mode(imputer, corrector, predictor):
         for index, (r0, r1), chunk in _chunks(batch, batch_scenes, progress, "predict"):
             history = _history(chunk, imputer, corrector)
+            if history_out is not None:
+                history_out[r0:r1] = history
             s = chunk_seed(seed, index)
             pred = _call(
                 predictor,
@@ -100,7 +108,8 @@ def run_inference(
 # --------------------------------------------------------------------------- internals
 
 
-def _history(chunk: SceneBatch, imputer: Imputer, corrector: Corrector | None) -> np.ndarray:
+def _history(chunk: SceneBatch, imputer: Imputer, corrector: Corrector | None,
+             postprocess: bool = True) -> np.ndarray:
     a = chunk.num_agents
     shape = (a, OBS_LEN, 2)
     h = _call(imputer, "impute", lambda b, _h: imputer.impute(b), chunk, None)
@@ -108,6 +117,8 @@ def _history(chunk: SceneBatch, imputer: Imputer, corrector: Corrector | None) -
     if corrector is not None:
         h = _call(corrector, "correct", lambda b, hh: corrector.correct(b, hh), chunk, h)
         h = _checked(h, shape, corrector, "correct")
+    if not postprocess:
+        return h
     h = _call(imputer, "postprocess", lambda _b, hh: imputer.postprocess(hh), chunk, h)
     return _checked(h, shape, imputer, "postprocess")
 

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from t2fpv_bench.batch import SceneBatch, TrainingBatch, scene_rows
+from t2fpv_bench.batch import OBS_LEN, TrainingBatch, scene_rows
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.training.checkpoint import (
@@ -425,13 +425,13 @@ class _RunContext:
         arrays = test.arrays
         pred_rel = Path("predictions") / f"{fold}.npz"
         try:
+            hist_after = np.empty((batch.num_agents, OBS_LEN, 2))
             pred = _guarded(lambda: run_inference(batch, imputer, predictor, corrector, k=K,
-                                                  seed=self.seed,
-                                                  progress=self.config.progress), _label(predictor))
+                                                  seed=self.seed, progress=self.config.progress,
+                                                  history_out=hist_after), _label(predictor))
             pred = _check_predictions(pred, batch.num_agents, predictor)
-            hist_before = _guarded(lambda: impute_history(batch, imputer), _label(imputer))
-            hist_after = hist_before if corrector is None else _guarded(
-                lambda: impute_history(batch, imputer, corrector), _label(corrector))
+            hist_before = hist_after if corrector is None else _guarded(
+                lambda: impute_history(batch, imputer), _label(imputer))
         except PluginFailure as exc:
             raise TrainingFailed(f"{exc} (fold {fold}, test)") from None
         meta = {"dataset_hash": self.ds.content_hash, "fold": fold, "split": "test",
@@ -469,20 +469,18 @@ class _RunContext:
                         modules: dict[str, torch.nn.Module]) -> Any:
         """Train corrector + predictor on the summed loss, select by validation minADE."""
         from t2fpv_bench import metrics
-        from t2fpv_bench.pipeline import run_inference
+        from t2fpv_bench.pipeline import impute_history, run_inference
 
         train = self.ds.split(fold, "train")
         tb = train.training_batch()
         scene_np = tb.inference()
         trains_corrector = corrector is not None and _trainable(corrector)
-        # the history every training batch starts from: imputer output, then a non-trainable
-        # corrector and the imputer's post-processing unless a trainable corrector comes first
-        base = _guarded(lambda: _impute_only(imputer, scene_np), _label(imputer))
-        if corrector is not None and not trains_corrector:
-            base = _guarded(lambda: _call_numpy(corrector.correct, scene_np, base),
-                            _label(corrector))
-        if not trains_corrector:
-            base = _guarded(lambda: _call_numpy(imputer.postprocess, base), _label(imputer))
+        # the history every training batch starts from: the imputer's output, then a
+        # non-trainable corrector and the post-processing, unless a trainable corrector comes
+        # between imputation and post-processing (then both happen per batch below)
+        base = _guarded(lambda: impute_history(
+            scene_np, imputer, None if trains_corrector else corrector,
+            postprocess=not trains_corrector), _label(imputer))
         base_t = torch.as_tensor(np.asarray(_np(base), dtype=np.float32))
         tb_t = tb.to_torch()
         start = np.asarray(tb.scene_start)
@@ -585,28 +583,6 @@ def _np(value: Any) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         return value.detach().cpu().numpy()
     return np.asarray(value)
-
-
-def _impute_only(imputer: Any, batch: SceneBatch) -> np.ndarray:
-    """``imputer.impute`` on a numpy batch (torch modules get tensors, no grad, eval mode)."""
-    assert not isinstance(batch, TrainingBatch)
-    if isinstance(imputer, torch.nn.Module):
-        imputer.eval()
-        with torch.no_grad():
-            return _np(imputer.impute(batch.to_torch()))
-    return _np(imputer.impute(batch))
-
-
-def _call_numpy(fn: Callable[..., Any], *args: Any) -> np.ndarray:
-    """Call a plugin method on numpy inputs (tensors for torch-module plugins)."""
-    owner = getattr(fn, "__self__", None)
-    if isinstance(owner, torch.nn.Module):
-        conv = [a.to_torch() if isinstance(a, SceneBatch) else torch.as_tensor(
-            np.asarray(a, dtype=np.float32)) for a in args]
-        owner.eval()
-        with torch.no_grad():
-            return _np(fn(*conv))
-    return _np(fn(*args))
 
 
 def _check_predictions(pred: Any, num_agents: int, predictor: Any) -> np.ndarray:

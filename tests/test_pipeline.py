@@ -83,6 +83,17 @@ def test_order_imputer_corrector_postprocess_predictor() -> None:
     np.testing.assert_allclose(hist, holt_smooth(filled), atol=1e-12)
 
 
+def test_history_out_and_stopping_before_postprocess() -> None:
+    batch = _batch()
+    filled = fill_linear(batch.obs, batch.valid) + 0.5 * (~batch.valid)[..., None]
+    seen = np.full((batch.num_agents, 8, 2), np.nan)
+    run_inference(batch, SmoothImputer(), CVPredictor(), corrector=AddOnMissing(), k=1,
+                  batch_scenes=2, history_out=seen)
+    np.testing.assert_allclose(seen, holt_smooth(filled), atol=1e-12)
+    raw = impute_history(batch, SmoothImputer(), AddOnMissing(), postprocess=False)
+    np.testing.assert_allclose(raw, filled, atol=1e-12)
+
+
 def test_chunk_seeds_and_determinism() -> None:
     batch = _batch(num_scenes=9)
     p1 = CVPredictor(noise=1.0)
