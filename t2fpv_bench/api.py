@@ -18,7 +18,10 @@ Contract (in the spirit of scikit-learn estimators):
   arrays.
 * A trainable plugin also subclasses :class:`torch.nn.Module`, receives torch tensors, and
   implements ``loss(batch, history)`` on a :class:`~t2fpv_bench.batch.TrainingBatch`; the harness
-  owns the optimiser, the epochs, model selection and checkpoints.
+  owns the optimiser, the epochs, model selection and checkpoints.  The plugin declares how it
+  is trained in one class attribute, ``training = TrainingSpec(...)`` (optimiser, learning rate
+  and its step schedule, weight decay, epochs, gradient clip, first epoch eligible for model
+  selection), and may react to the schedule in :meth:`Plugin.on_epoch_start`.
 * Inference methods get a :class:`~t2fpv_bench.batch.SceneBatch`, which holds no ground truth.
 * Inputs are never modified in place; outputs are new arrays of the documented shape, finite.
 """
@@ -26,6 +29,7 @@ Contract (in the spirit of scikit-learn estimators):
 from __future__ import annotations
 
 import inspect
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 from t2fpv_bench.batch import SceneBatch, TrainingBatch
@@ -39,6 +43,74 @@ SUPPORTED_API_VERSIONS = frozenset({1})
 KINDS = ("imputer", "corrector", "predictor")
 
 
+#: Optimisers the harness's training loop can build for :class:`TrainingSpec`.
+OPTIMIZERS = ("AdamW", "Adam")
+
+
+@dataclass(frozen=True)
+class TrainingSpec:
+    """How the harness trains a trainable plugin: its reference schedule.
+
+    ``optimizer`` is one of :data:`OPTIMIZERS`; ``lr`` the initial learning rate;
+    ``lr_schedule`` a tuple of ``(epoch, factor)`` steps: from the start of 1-based ``epoch``
+    on, the learning rate is ``lr * factor`` (the last step reached wins; ``()`` is a constant
+    rate); ``grad_clip`` the gradient-norm clip (None: no clipping); ``select_from`` the first
+    epoch whose validation score may be selected as the best (e.g. once teacher forcing is off).
+
+    Epoch numbers refer to the reference budget of ``epochs`` epochs.  A profile that trains for
+    fewer epochs scales them with :meth:`scale_epoch`, so a shortened run keeps the shape of the
+    schedule.  Every field is recorded in the run's result record.
+    """
+
+    optimizer: str = "AdamW"
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    epochs: int = 100
+    grad_clip: float | None = 10.0
+    lr_schedule: tuple[tuple[int, float], ...] = ()
+    select_from: int = 1
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"TrainingSpec.optimizer is {self.optimizer!r}: expected one of "
+                             f"{', '.join(OPTIMIZERS)}")
+        if not (self.lr > 0 and self.weight_decay >= 0 and int(self.epochs) >= 1):
+            raise ValueError(f"TrainingSpec needs lr > 0, weight_decay >= 0 and epochs >= 1, "
+                             f"got lr={self.lr}, weight_decay={self.weight_decay}, "
+                             f"epochs={self.epochs}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ValueError(f"TrainingSpec.grad_clip is {self.grad_clip}: expected > 0 or None")
+        steps = tuple((int(e), float(f)) for e, f in self.lr_schedule)
+        if any(e < 1 or f <= 0 for e, f in steps) or list(steps) != sorted(steps):
+            raise ValueError(f"TrainingSpec.lr_schedule is {self.lr_schedule!r}: expected "
+                             "(epoch >= 1, factor > 0) pairs in increasing epoch order")
+        object.__setattr__(self, "lr_schedule", steps)
+        if int(self.select_from) < 1:
+            raise ValueError(f"TrainingSpec.select_from is {self.select_from}: expected >= 1")
+
+    def scale_epoch(self, epoch: int, epochs: int) -> int:
+        """Reference epoch ``epoch`` (1-based) mapped onto a budget of ``epochs`` epochs."""
+        if int(epochs) == int(self.epochs):
+            return int(epoch)
+        return max(1, round((int(epoch) - 1) * int(epochs) / int(self.epochs)) + 1)
+
+    def lr_at(self, epoch: int, epochs: int | None = None) -> float:
+        """Learning rate of 1-based ``epoch`` in a run of ``epochs`` epochs (default: the
+        reference budget)."""
+        epochs = self.epochs if epochs is None else epochs
+        factor = 1.0
+        for start, f in self.lr_schedule:
+            if epoch >= self.scale_epoch(start, epochs):
+                factor = f
+        return self.lr * factor
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the spec as a JSON-ready dict."""
+        out = asdict(self)
+        out["lr_schedule"] = [list(step) for step in self.lr_schedule]
+        return out
+
+
 class Plugin:
     """Common base of all plugins."""
 
@@ -46,6 +118,15 @@ class Plugin:
     name: ClassVar[str] = ""
     version: ClassVar[str] = "0"
     api_version: ClassVar[int] = API_VERSION
+    #: How the harness trains this plugin (trainable plugins only).
+    training: ClassVar[TrainingSpec] = TrainingSpec()
+    #: Conformance checks this plugin is known to fail: check name -> reason.  The kit reports
+    #: them as expected failures instead of errors (scikit-learn's ``expected_failed_checks``).
+    expected_failed_checks: ClassVar[dict[str, str]] = {}
+
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        """Called by the harness before every training epoch (1-based ``epoch`` of ``epochs``);
+        a schedule such as teacher forcing reads it.  Does nothing by default."""
 
     def get_config(self) -> dict[str, Any]:
         """Return the constructor arguments this plugin was built with."""
@@ -82,6 +163,9 @@ class Imputer(Plugin):
 
     kind: ClassVar[str] = "imputer"
     keeps_observed: ClassVar[bool] = True
+    #: Trainable imputers run in their own stage before the predictor (Adam, no decay).
+    training: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=1e-3,
+                                                    weight_decay=0.0, epochs=50)
 
     def impute(self, batch: SceneBatch) -> Any:  # pragma: no cover - interface
         """Return the imputed history [A, 8, 2]."""

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from t2fpv_bench.api import TrainingSpec
 from t2fpv_bench.batch import OBS_LEN, TrainingBatch, scene_rows
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
@@ -60,11 +61,6 @@ from t2fpv_bench.training.record import (
 
 __all__ = ["RunConfig", "RunError", "TrainingFailed", "run", "run_dir_name"]
 
-#: Reference learning rate when a predictor declares none (REFERENCE.md: SGNet).
-DEFAULT_LR = 1e-4
-#: Reference imputer stage (REFERENCE.md: NAOMI) when an imputer declares nothing.
-DEFAULT_IMPUTER_EPOCHS = 50
-DEFAULT_IMPUTER_LR = 1e-3
 K = 20
 
 
@@ -138,6 +134,14 @@ def _load_plugins(config: RunConfig) -> _Plugins:
                 f"(its options: {', '.join(p for p in params if p != 'self') or 'none'})"
             )
     return _Plugins(imp, corr, pred, dict(config.corrector_options))
+
+
+def _stage_spec(corrector: Any, predictor: Any) -> TrainingSpec:
+    """The training spec of the corrector + predictor stage: the predictor's, else (a fixed
+    predictor after a trainable corrector) the corrector's."""
+    if _trainable(predictor) or corrector is None:
+        return type(predictor).training
+    return type(corrector).training
 
 
 def _guarded(fn: Callable[[], Any], who: str) -> Any:
@@ -263,10 +267,9 @@ def run(config: RunConfig) -> dict[str, Any]:
     seed_everything(config.seed)
     probe = {"imputer": plugins.make_imputer(), "corrector": plugins.make_corrector(),
              "predictor": plugins.make_predictor()}
-    lr = config.lr if config.lr is not None else float(
-        getattr(plugins.predictor_cls, "default_lr", DEFAULT_LR))
-    settings = StageSettings(epochs=profile.epochs, lr=lr,
-                             max_train_batches=profile.max_train_batches)
+    spec = _stage_spec(probe["corrector"], probe["predictor"])
+    settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches,
+                                       lr=config.lr)
     identity = {
         "schema_version": SCHEMA_VERSION,
         "plugins": {kind: _describe(type(obj)) if obj is not None else None
@@ -527,14 +530,8 @@ class _RunContext:
         from t2fpv_bench.raw import cache_root
 
         cls = type(imputer)
-        settings = StageSettings(
-            epochs=int(self.profile.imputer_epochs
-                       or getattr(cls, "default_epochs", DEFAULT_IMPUTER_EPOCHS)),
-            lr=float(getattr(cls, "default_lr", DEFAULT_IMPUTER_LR)),
-            optimizer=str(getattr(cls, "default_optimizer", "Adam")),
-            weight_decay=float(getattr(cls, "default_weight_decay", 0.0)),
-            max_train_batches=self.profile.max_train_batches,
-        )
+        settings = StageSettings.from_spec(cls.training, self.profile.imputer_epochs,
+                                           self.profile.max_train_batches)
         identity = {
             "dataset": self.ds.content_hash, "fold": fold, "seed": self.seed,
             "imputer": _describe(cls), "config": imputer.get_config(),

@@ -27,9 +27,9 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.fixture(scope="module")
 def tiny_ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small built dataset with holes punched in its detection histories (runner tests)."""
-    import test_runner_support
+    from tests import support
 
-    return test_runner_support.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
+    return support.build_tiny_dataset(tmp_path_factory.mktemp("tiny"))
 
 
 @pytest.fixture(scope="session")

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from t2fpv_bench.api import Plugin, TrainingSpec
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.training.checkpoint import (
     CHECKPOINT_VERSION,
@@ -46,19 +47,51 @@ class PluginFailure(Exception):
 
 @dataclass(frozen=True)
 class StageSettings:
-    """Optimiser and budget of one training stage (all recorded in the result)."""
+    """Optimiser and budget of one training stage (all recorded in the result).
+
+    ``lr_schedule`` holds ``(epoch, factor)`` steps already mapped onto this stage's ``epochs``
+    (see :meth:`from_spec`); ``select_from`` is the first epoch eligible for model selection.
+    """
 
     epochs: int
     lr: float
     weight_decay: float = 0.01
-    grad_clip_norm: float = 10.0
+    grad_clip_norm: float | None = 10.0
     batch_scenes: int = 32
     max_train_batches: int | None = None
     optimizer: str = "AdamW"
+    lr_schedule: tuple[tuple[int, float], ...] = ()
+    select_from: int = 1
+
+    @classmethod
+    def from_spec(cls, spec: TrainingSpec, epochs: int | None = None,
+                  max_train_batches: int | None = None, lr: float | None = None,
+                  batch_scenes: int = 32) -> StageSettings:
+        """Settings of a stage that trains by ``spec`` for ``epochs`` epochs (default: the
+        spec's own budget), its schedule scaled to that budget; ``lr`` overrides the rate."""
+        n = int(spec.epochs if epochs is None else epochs)
+        return cls(
+            epochs=n, lr=float(spec.lr if lr is None else lr),
+            weight_decay=float(spec.weight_decay), grad_clip_norm=spec.grad_clip,
+            batch_scenes=int(batch_scenes), max_train_batches=max_train_batches,
+            optimizer=spec.optimizer,
+            lr_schedule=tuple((spec.scale_epoch(e, n), f) for e, f in spec.lr_schedule),
+            select_from=min(n, spec.scale_epoch(spec.select_from, n)),
+        )
+
+    def lr_factor(self, epoch: int) -> float:
+        """Learning-rate factor of 1-based ``epoch`` (the last schedule step reached)."""
+        factor = 1.0
+        for start, f in self.lr_schedule:
+            if epoch >= start:
+                factor = f
+        return factor
 
     def to_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict."""
-        return asdict(self)
+        out = asdict(self)
+        out["lr_schedule"] = [list(step) for step in self.lr_schedule]
+        return out
 
 
 @dataclass
@@ -141,9 +174,10 @@ def train_stage(
             t0 = time.perf_counter()
             for m in modules.values():
                 m.train()
-                hook = getattr(m, "on_epoch_start", None)
-                if callable(hook):  # e.g. a teacher-forcing schedule
-                    hook(epoch)
+                if isinstance(m, Plugin):  # e.g. a teacher-forcing schedule
+                    m.on_epoch_start(epoch + 1, settings.epochs)
+            for group in opt.param_groups:
+                group["lr"] = settings.lr * settings.lr_factor(epoch + 1)
             bar.set_description(f"{where} epoch {epoch + 1}/{settings.epochs}")
             order = epoch_order(num_scenes, seed, epoch)
             total, count, parts = 0.0, 0, {}
@@ -165,7 +199,7 @@ def train_stage(
                 raise TrainingFailed(
                     f"validation score is {score} ({where}, epoch {epoch + 1})"
                 )
-            if score < best_score:
+            if epoch + 1 >= settings.select_from and score < best_score:
                 best_epoch, best_score = epoch + 1, score
                 best_state = {label: clone_state(m) for label, m in modules.items()}
             spent += time.perf_counter() - t0
@@ -224,7 +258,8 @@ def _step(
         raise TrainingFailed(f"no plugin returned a loss ({at})")
     opt.zero_grad(set_to_none=True)
     total.backward()
-    norm = torch.nn.utils.clip_grad_norm_(params, settings.grad_clip_norm)
+    clip = math.inf if settings.grad_clip_norm is None else settings.grad_clip_norm
+    norm = torch.nn.utils.clip_grad_norm_(params, clip)
     if not torch.isfinite(norm):
         bad = [
             label

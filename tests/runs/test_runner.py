@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import test_runner_support as S
 import torch
 
 from t2fpv_bench import cli
@@ -19,8 +18,9 @@ from t2fpv_bench.runner import RunConfig, RunError, run
 from t2fpv_bench.training.checkpoint import load_checkpoint
 from t2fpv_bench.training.loop import TrainingFailed
 from t2fpv_bench.training.profiles import Profile
+from tests import support as S
 
-SUP = "test_runner_support"
+SUP = "tests.support"
 
 
 def _run(ds: Path, out: Path | None, predictor: str, **kw: object) -> dict:
@@ -47,7 +47,7 @@ def test_record_holds_provenance_profile_and_fold_numbers(tiny_ds, tmp_path, mon
     t = rec["training"]
     assert (t["optimizer"], t["weight_decay"], t["grad_clip_norm"], t["batch_scenes"]) == (
         "AdamW", 0.01, 10.0, 32)
-    assert t["lr"] == S.TinyPredictor.default_lr  # the plugin's declared reference lr
+    assert t["lr"] == S.TinyPredictor.training.lr  # the plugin's declared reference lr
     assert rec["seed"] == 1 and rec["environment"]["threads"] == 1
     assert set(rec["code"]) == {"package_version", "git_commit", "git_dirty"}
     for fold in ("eth", "hotel"):

@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import test_runner_support as S
 
 from t2fpv_bench.runner import RunConfig, run
 from t2fpv_bench.training.checkpoint import load_checkpoint
+from tests import support as S
 
-TESTS = Path(__file__).resolve().parent
-SUP = "test_runner_support"
+TESTS = Path(__file__).resolve().parents[2]  # the repository root: `tests.support` imports
+SUP = "tests.support"
 
 
 def _cmd(ds: Path, out: Path) -> list[str]:

@@ -1,5 +1,5 @@
 """Tiny plugins and a tiny dataset for the runner tests (imported by test_runner*.py and by the
-subprocesses those tests start, as ``test_runner_support:<Class>``).  Holds no tests itself."""
+subprocesses those tests start, as ``tests.support:<Class>``).  Holds no tests itself."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from t2fpv_bench.api import Corrector, Imputer, Predictor
+from t2fpv_bench.api import Corrector, Imputer, Predictor, TrainingSpec
 from t2fpv_bench.batch import GroundTruthUnavailable, SceneBatch, TrainingBatch
 from t2fpv_bench.imputers.linear import linear_fill
 from t2fpv_bench.raw import FOLDS, SPLITS
@@ -87,7 +87,7 @@ class TinyPredictor(Predictor, torch.nn.Module):
 
     name: ClassVar[str] = "tiny"
     version: ClassVar[str] = "1"
-    default_lr: ClassVar[float] = 0.05
+    training: ClassVar[TrainingSpec] = TrainingSpec(lr=0.05)
 
     def __init__(self, noise: float = 0.1) -> None:
         torch.nn.Module.__init__(self)
@@ -175,8 +175,8 @@ class ScheduledPredictor(TinyPredictor):
         with torch.no_grad():
             self.gain.fill_(1.0)
 
-    def on_epoch_start(self, epoch: int) -> None:
-        self.offset.fill_(self.SHIFTS[epoch % len(self.SHIFTS)])
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        self.offset.fill_(self.SHIFTS[(epoch - 1) % len(self.SHIFTS)])
 
     def _mean(self, history: torch.Tensor) -> torch.Tensor:
         steps = torch.arange(1, 13, dtype=history.dtype)
@@ -229,8 +229,8 @@ class TinyTrainableImputer(Imputer, torch.nn.Module):
 
     name: ClassVar[str] = "tinyimp"
     version: ClassVar[str] = "1"
-    default_epochs: ClassVar[int] = 3
-    default_lr: ClassVar[float] = 0.05
+    training: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=0.05,
+                                                    weight_decay=0.0, epochs=3)
     loss_calls: ClassVar[int] = 0
 
     def __init__(self) -> None:

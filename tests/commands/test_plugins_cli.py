@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_registry import GOOD_IMPUTER, fake_dist, unique
 
 from t2fpv_bench.cli import main
+from tests.test_registry import GOOD_IMPUTER, fake_dist, unique
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:

@@ -7,13 +7,13 @@ import json
 from pathlib import Path
 
 import pytest
-import test_runner_support as S
 
 from t2fpv_bench import cli
 from t2fpv_bench.errors import DatasetError
 from t2fpv_bench.runner import open_dataset
+from tests import support as S
 
-SUP = "test_runner_support"
+SUP = "tests.support"
 
 
 def _args(ds: Path, out: Path, *extra: str) -> list[str]:
