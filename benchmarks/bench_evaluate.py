@@ -1,6 +1,7 @@
 """Speed and memory of `evaluate`: read a predictions file, match ids, compute the metrics.
 
-Target: 150,000 agents x K = 20 (float32) in under 2 s, peak memory under 2 GiB.
+Target: 150,000 agents x K = 20 (float32) in under 2 s, peak memory under 0.5 GiB (measured:
+424 MiB peak RSS for the 288 MB file, of which 337 MiB traced allocations).
 Run: ``python -m pytest benchmarks/bench_evaluate.py``.
 """
 
@@ -17,12 +18,13 @@ import pytest
 
 from t2fpv_bench.dataset import SplitData
 from t2fpv_bench.dataset.npzio import write_npz
-from t2fpv_bench.predictions import read_predictions, score_split, size_bound, write_predictions
+from t2fpv_bench.evaluation import score_file
+from t2fpv_bench.predictions import write_predictions
 
 NUM_AGENTS = 150_000
 K = 20
 TIME_LIMIT_S = 2.0
-MEMORY_LIMIT_BYTES = 2 * 1024**3
+MEMORY_LIMIT_BYTES = 512 * 1024**2  # docs/evaluation.md promises < 0.5 GiB
 
 
 def make_split(num_agents: int, seed: int = 0) -> SplitData:
@@ -73,8 +75,7 @@ def write_shuffled(split: SplitData, path: Path, seed: int = 1) -> Path:
 
 def evaluate_file(path: Path, split: SplitData) -> dict:
     """What `t2fpv-bench evaluate` does per fold once the dataset is open."""
-    preds = read_predictions(path, max_bytes=size_bound(split.num_agents))
-    return score_split(preds, None, split)
+    return score_file(path, split)
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ Contract (in the spirit of scikit-learn estimators):
 * A trainable plugin also subclasses :class:`torch.nn.Module`, receives torch tensors, and
   implements ``loss(batch, history)`` on a :class:`~t2fpv_bench.batch.TrainingBatch`; the harness
   owns the optimiser, the epochs, model selection and checkpoints.  The plugin declares how it
-  is trained in one class attribute, ``training = TrainingSpec(...)`` (optimiser, learning rate
+  is trained in one class attribute, ``training_spec = TrainingSpec(...)`` (optimiser, learning rate
   and its step schedule, weight decay, epochs, gradient clip, first epoch eligible for model
   selection), and may react to the schedule in :meth:`Plugin.on_epoch_start`.
 * Inference methods get a :class:`~t2fpv_bench.batch.SceneBatch`, which holds no ground truth.
@@ -92,7 +92,8 @@ class TrainingSpec:
         """Reference epoch ``epoch`` (1-based) mapped onto a budget of ``epochs`` epochs."""
         if int(epochs) == int(self.epochs):
             return int(epoch)
-        return max(1, round((int(epoch) - 1) * int(epochs) / int(self.epochs)) + 1)
+        scaled = round((int(epoch) - 1) * int(epochs) / int(self.epochs)) + 1
+        return min(int(epochs), max(1, scaled))
 
     def lr_at(self, epoch: int, epochs: int | None = None) -> float:
         """Learning rate of 1-based ``epoch`` in a run of ``epochs`` epochs (default: the
@@ -119,7 +120,7 @@ class Plugin:
     version: ClassVar[str] = "0"
     api_version: ClassVar[int] = API_VERSION
     #: How the harness trains this plugin (trainable plugins only).
-    training: ClassVar[TrainingSpec] = TrainingSpec()
+    training_spec: ClassVar[TrainingSpec] = TrainingSpec()
     #: Conformance checks this plugin is known to fail: check name -> reason.  The kit reports
     #: them as expected failures instead of errors (scikit-learn's ``expected_failed_checks``).
     expected_failed_checks: ClassVar[dict[str, str]] = {}
@@ -164,7 +165,7 @@ class Imputer(Plugin):
     kind: ClassVar[str] = "imputer"
     keeps_observed: ClassVar[bool] = True
     #: Trainable imputers run in their own stage before the predictor (Adam, no decay).
-    training: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=1e-3,
+    training_spec: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=1e-3,
                                                     weight_decay=0.0, epochs=50)
 
     def impute(self, batch: SceneBatch) -> Any:  # pragma: no cover - interface
@@ -239,3 +240,14 @@ INFERENCE_METHODS: dict[str, str] = {
     "corrector": "correct",
     "predictor": "predict",
 }
+
+
+def plugin_label(obj_or_cls: Any, qualified: bool = False) -> str:
+    """``kind 'name'`` of a plugin (class or instance), for messages; ``qualified`` adds the
+    class's import path."""
+    cls = obj_or_cls if isinstance(obj_or_cls, type) else type(obj_or_cls)
+    kind = getattr(cls, "kind", "") or "plugin"
+    name = getattr(cls, "name", "") or cls.__name__
+    if qualified:
+        return f"{kind} {name!r} ({cls.__module__}.{cls.__qualname__})"
+    return f"{kind} '{name}'"

@@ -32,8 +32,10 @@ from typing import Any
 
 import numpy as np
 
-OBS_LEN = 8
-PRED_LEN = 12
+from t2fpv_bench.arrays import is_tensor, to_numpy
+from t2fpv_bench.constants import OBS_LEN as OBS_LEN  # re-exported
+from t2fpv_bench.constants import PRED_LEN as PRED_LEN  # re-exported
+
 GT_FIELDS = ("gt_hist", "gt_fut")
 
 
@@ -72,9 +74,9 @@ class SceneBatch:
     @property
     def scene_index(self) -> Any:
         """Scene number of every row, [A] int64."""
-        start = np.asarray(_to_numpy(self.scene_start))
+        start = np.asarray(to_numpy(self.scene_start))
         idx = np.repeat(np.arange(len(start) - 1), np.diff(start))
-        if _is_torch(self.obs):
+        if is_tensor(self.obs):
             import torch
 
             return torch.as_tensor(idx, device=self.obs.device)
@@ -94,7 +96,7 @@ class SceneBatch:
             value = getattr(self, f.name)
             if value is None:
                 continue
-            t = torch.as_tensor(np.asarray(value) if not _is_torch(value) else value)
+            t = torch.as_tensor(np.asarray(value) if not is_tensor(value) else value)
             if t.is_floating_point():
                 t = t.to(dtype)
             out[f.name] = t.to(device) if device is not None else t
@@ -106,13 +108,13 @@ class SceneBatch:
         for f in fields(self):
             value = getattr(self, f.name)
             if value is not None:
-                out[f.name] = _to_numpy(value)
+                out[f.name] = to_numpy(value)
         return replace(self, **out)
 
     def select_scenes(self, scenes: Any) -> SceneBatch:
         """Return the batch of the given scene numbers, in that order."""
-        scenes = np.asarray(_to_numpy(scenes), dtype=np.int64).reshape(-1)
-        start = np.asarray(_to_numpy(self.scene_start), dtype=np.int64)
+        scenes = np.asarray(to_numpy(scenes), dtype=np.int64).reshape(-1)
+        start = np.asarray(to_numpy(self.scene_start), dtype=np.int64)
         if scenes.size and (scenes.min() < 0 or scenes.max() >= len(start) - 1):
             raise IndexError(f"scene numbers must lie in [0, {len(start) - 1}), got {scenes}")
         rows, new_start = scene_rows(start, scenes)
@@ -121,13 +123,13 @@ class SceneBatch:
             arr = getattr(self, f.name)
             if f.name == "scene_start":
                 value: Any = new_start
-                if _is_torch(self.obs):
+                if is_tensor(self.obs):
                     import torch
 
                     value = torch.as_tensor(new_start, device=self.obs.device)
                 out[f.name] = value
             elif arr is not None:
-                out[f.name] = arr[rows] if not _is_torch(arr) else arr[_torch_index(rows, arr)]
+                out[f.name] = arr[rows] if not is_tensor(arr) else arr[_torch_index(rows, arr)]
         return replace(self, **out)
 
 
@@ -152,16 +154,6 @@ def scene_rows(scene_start: Any, scenes: Any) -> tuple[np.ndarray, np.ndarray]:
     # row r of the selection is old row start[scene] + (r - new_start[scene position])
     rows = np.repeat(start[scenes] - new_start[:-1], lengths) + np.arange(new_start[-1])
     return rows, new_start
-
-
-def _is_torch(value: Any) -> bool:
-    return type(value).__module__.startswith("torch")
-
-
-def _to_numpy(value: Any) -> np.ndarray:
-    if _is_torch(value):
-        return value.detach().cpu().numpy()
-    return np.asarray(value)
 
 
 def _torch_index(rows: np.ndarray, like: Any) -> Any:

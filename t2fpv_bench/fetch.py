@@ -227,7 +227,10 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
     """Download the split files (default: all 74) into ``dest`` (default: the fetched cache).
 
     Raise :class:`RawDataError` naming the file on a hash mismatch or when a download still
-    fails after ``retries`` attempts; nothing is left under a final name that does not match.
+    fails after ``retries`` attempts; nothing is left under a final name that does not match,
+    and a failed fetch removes the folders it created that stayed empty (files it completed
+    are kept, so the next fetch resumes; :func:`t2fpv_bench.raw.resolve_raw_dir` refuses an
+    incomplete cache, saying to fetch again).
     """
     from tqdm import tqdm
 
@@ -250,11 +253,13 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
     bar = tqdm(total=total, unit="B", unit_scale=True, desc="fetch raw ETH/UCY", file=sys.stderr,
                disable=not progress or not todo, dynamic_ncols=True)
     done_bytes = 0
+    created: list[Path] = []  # directories this call made, deepest last
+    ok = False
     try:
         for p in todo:
             sha, size = table[p]
             target = root / p
-            target.parent.mkdir(parents=True, exist_ok=True)
+            created.extend(_mkdirs(target.parent))
             tmp = target.with_name(f".{target.name}.part-{os.getpid()}")
             for attempt in range(1, retries + 1):
                 counted = 0
@@ -285,6 +290,24 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
                 os.replace(tmp, target)
                 done_bytes += size
                 break
+        ok = True
     finally:
         bar.close()
+        if not ok:  # leave no empty folder that looks like a (broken) raw tree
+            for d in reversed(created):
+                _rmdir_if_empty(d)
     return FetchResult(root, todo, skipped, done_bytes)
+
+
+def _mkdirs(path: Path) -> list[Path]:
+    """Create ``path`` and its missing parents; return those created, outermost first."""
+    missing = [d for d in (path, *path.parents) if not d.exists()][::-1]
+    path.mkdir(parents=True, exist_ok=True)
+    return missing
+
+
+def _rmdir_if_empty(path: Path) -> None:
+    try:
+        path.rmdir()
+    except OSError:  # not empty (files fetched before the failure stay), or already gone
+        pass

@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from t2fpv_bench.batch import OBS_LEN, PRED_LEN
+from t2fpv_bench.arrays import to_numpy
+from t2fpv_bench.constants import OBS_LEN, PRED_LEN, K
 from t2fpv_bench.errors import BenchError
 
-#: Number of sampled futures per agent the benchmark scores.
-K = 20
+__all__ = ["K", "SLICES", "MetricInputError", "fold_average", "history_error", "min_ade_fde",
+           "missing_fraction", "summarize"]
 
 #: Missing-history slices: (label, lower bound exclusive, upper bound inclusive); the first slice
 #: is "no missing point" (fraction exactly 0).
@@ -143,9 +144,12 @@ def history_error(
 
     ``all`` averages over every point, ``missing`` over the points where ``valid`` [A, 8] is
     False only (``None`` when there is none).  Over detection rows, ``all`` is the reference's
-    "Det MSE" (a mean distance, not squared).
+    "Det MSE" (a mean distance, not squared).  The missing points are also split by where they
+    lie in their row: ``before_first`` (before the first valid point: extrapolated backwards),
+    ``between`` (inside a gap), ``after_last`` (after the last valid point: extrapolated
+    forwards); a row without any valid point counts as ``after_last``.
     """
-    history = _to_numpy(history).astype(np.float64, copy=False)
+    history = to_numpy(history).astype(np.float64, copy=False)
     gt_hist = np.asarray(gt_hist, dtype=np.float64)
     valid = np.asarray(valid, dtype=bool)
     a = gt_hist.shape[0]
@@ -157,7 +161,13 @@ def history_error(
         )
     _check_finite(history, "history", 0)
     dist = np.sqrt(((history - gt_hist) ** 2).sum(axis=-1))
-    return {"all": _mean(dist.ravel()), "missing": _mean(dist[~valid])}
+    seen_before = np.cumsum(valid, axis=1) > 0  # a valid point at or before this step
+    seen_after = np.cumsum(valid[:, ::-1], axis=1)[:, ::-1] > 0  # ... at or after it
+    missing = ~valid
+    return {"all": _mean(dist.ravel()), "missing": _mean(dist[missing]),
+            "before_first": _mean(dist[missing & ~seen_before & seen_after]),
+            "between": _mean(dist[missing & seen_before & seen_after]),
+            "after_last": _mean(dist[missing & ~seen_after])}
 
 
 def fold_average(per_fold: Mapping[str, Any]) -> Any:
@@ -206,9 +216,3 @@ def _check_finite(arr: np.ndarray, what: str, offset: int) -> None:
             f"{what} hold NaN or Inf (first at agent row {row}; {bad} rows in this chunk); "
             "expected finite world coordinates"
         )
-
-
-def _to_numpy(value: Any) -> np.ndarray:
-    if type(value).__module__.startswith("torch"):
-        return value.detach().cpu().numpy()
-    return np.asarray(value)

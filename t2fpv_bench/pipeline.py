@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from t2fpv_bench.api import Corrector, Imputer, Predictor
+from t2fpv_bench.api import Corrector, Imputer, Predictor, plugin_label
+from t2fpv_bench.arrays import is_torch_module
 from t2fpv_bench.batch import OBS_LEN, PRED_LEN, SceneBatch
 from t2fpv_bench.errors import PluginError
 
@@ -162,15 +163,7 @@ def _chunks(
 
 
 def _label(plugin: Any) -> str:
-    cls = type(plugin)
-    name = getattr(plugin, "name", "") or cls.__name__
-    kind = getattr(plugin, "kind", "") or "plugin"
-    return f"{kind} {name!r} ({cls.__module__}.{cls.__qualname__})"
-
-
-def _torch_module(obj: Any) -> bool:
-    torch = sys.modules.get("torch")
-    return torch is not None and isinstance(obj, torch.nn.Module)
+    return plugin_label(plugin, qualified=True)
 
 
 def _device(module: Any) -> Any:
@@ -183,7 +176,7 @@ def _device(module: Any) -> Any:
 
 def _call(plugin: Any, method: str, fn: Any, chunk: SceneBatch, history: Any, seed: int = 0):
     """Call ``fn(batch, history)`` with inputs in the plugin's array type; wrap its errors."""
-    if _torch_module(plugin):
+    if is_torch_module(plugin):
         import torch
 
         device = _device(plugin)
@@ -236,7 +229,7 @@ def _checked(value: Any, shape: tuple[int, ...], plugin: Any, method: str) -> np
 @contextlib.contextmanager
 def _inference_mode(*plugins: Any) -> Iterator[None]:
     """Eval mode and ``torch.no_grad()`` for torch plugins; restores training flags after."""
-    modules = [p for p in plugins if p is not None and _torch_module(p)]
+    modules = [p for p in plugins if p is not None and is_torch_module(p)]
     if not modules:
         yield
         return

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench.batch import PRED_LEN
-from t2fpv_bench.dataset.npzio import write_npz
+from t2fpv_bench.dataset.npzio import NpzError, inspect_npz, read_npz, write_npz
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.metrics import min_ade_fde, missing_fraction, summarize
 
@@ -122,38 +121,27 @@ def read_predictions(path: str | os.PathLike[str], max_bytes: int = MAX_BYTES) -
     if not zipfile.is_zipfile(path):
         raise SubmissionError(f"{path}: not an .npz file (expected numpy.savez output)")
     try:
-        with zipfile.ZipFile(path) as zf:
-            unpacked = sum(info.file_size for info in zf.infolist())
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise SubmissionError(f"{path}: unreadable .npz: {exc}") from exc
-    if unpacked > max_bytes:
-        raise SubmissionError(
-            f"{path}: predictions unpack to {unpacked} bytes, larger than the "
-            f"{max_bytes}-byte bound"
-        )
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            names = set(npz.files)
-            unknown = sorted(names - set(ARRAYS))
-            if unknown:
-                raise SubmissionError(
-                    f"{path}: unexpected array {unknown[0]!r}; expected {', '.join(ARRAYS)}"
-                )
-            missing = [n for n in (*KEY_FIELDS, "pred") if n not in names]
-            if missing:
-                raise SubmissionError(f"{path}: missing array {missing[0]!r}")
-            arrays = {n: npz[n] for n in npz.files if n != "pred"}
-        arrays["pred"] = _read_member(path, "pred")
+        # headers first: names, declared dtypes and shapes, sizes, before any allocation
+        members = inspect_npz(path, max_bytes=max_bytes)
+        names = set(members)
+        unknown = sorted(names - set(ARRAYS))
+        if unknown:
+            raise SubmissionError(
+                f"{path}: unexpected array {unknown[0]!r}; expected {', '.join(ARRAYS)}"
+            )
+        missing = [n for n in (*KEY_FIELDS, "pred") if n not in names]
+        if missing:
+            raise SubmissionError(f"{path}: missing array {missing[0]!r}")
+        declared = {n: np.broadcast_to(np.zeros((), m.dtype), m.shape)
+                    for n, m in members.items()}
+        _check_layout({k: declared[k] for k in KEY_FIELDS}, declared["pred"], where=str(path))
+        arrays = read_npz(path, max_bytes=max_bytes)
     except SubmissionError:
         raise
-    except ValueError as exc:
-        if "pickle" in str(exc).lower():
-            raise SubmissionError(
-                f"{path}: holds object (pickled) arrays; expected plain numeric and <U arrays"
-            ) from exc
-        raise SubmissionError(f"{path}: unreadable .npz: {exc}") from exc
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise SubmissionError(f"{path}: unreadable .npz: {exc}") from exc
+    except NpzError as exc:
+        raise SubmissionError(f"{path}: {exc}") from None
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise SubmissionError(f"{path}: unreadable .npz: {exc}") from None
     metadata: dict[str, Any] = {}
     if "metadata" in arrays:
         meta = arrays.pop("metadata")
@@ -259,40 +247,6 @@ def match_agents(
     return rows
 
 
-def _read_member(path: Path, name: str) -> np.ndarray:
-    """Read array ``name`` of an ``.npz``: an uncompressed member is read straight from the file
-    with one ``np.fromfile`` (no pickles: an object dtype raises); otherwise ``np.load``."""
-    with zipfile.ZipFile(path) as zf:
-        info = zf.getinfo(f"{name}.npy")
-    if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1:
-        with np.load(path, allow_pickle=False) as npz:
-            return npz[name]
-    with open(path, "rb") as fh:
-        fh.seek(info.header_offset)
-        header = fh.read(30)
-        if len(header) != 30 or header[:4] != b"PK\x03\x04":
-            raise ValueError(f"bad zip member header for {name!r}")
-        name_len, extra_len = struct.unpack("<HH", header[26:30])
-        start = info.header_offset + 30 + name_len + extra_len
-        fh.seek(start)
-        version = np.lib.format.read_magic(fh)
-        if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-        elif version in ((2, 0), (3, 0)):
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-        else:  # pragma: no cover - numpy writes 1.0 .. 3.0 only
-            raise ValueError(f"unsupported .npy version {version}")
-        if dtype.hasobject:
-            raise ValueError("Object arrays cannot be loaded when allow_pickle=False")
-        count = int(np.prod(shape, dtype=np.int64))
-        if fh.tell() - start + count * dtype.itemsize != info.file_size:
-            raise ValueError(f"member {name!r} size does not match its header")
-        arr = np.fromfile(fh, dtype=dtype, count=count)
-    if arr.size != count:
-        raise EOFError(f"member {name!r} is truncated")
-    return arr.reshape(shape, order="F" if fortran else "C")
-
-
 def _factorize(values: np.ndarray, max_scans: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Return ``(uniques, codes)`` with ``uniques[codes] == values``.
 
@@ -337,6 +291,21 @@ def _pack(cols: np.ndarray) -> np.ndarray | None:
 
 
 def _validate(keys: dict[str, Any], pred: np.ndarray, where: str) -> dict[str, np.ndarray]:
+    out = _check_layout(keys, pred, where)
+    pred, raw = out["pred"], out["raw_file"]
+    bad = _first_nonfinite(pred)
+    if bad is not None:
+        raise SubmissionError(
+            f"{where}: 'pred' holds NaN or Inf, first at row {bad} "
+            f"(raw_file={str(raw[bad])!r}, window_start={int(out['window_start'][bad])}, "
+            f"ego_id={int(out['ego_id'][bad])}, agent_id={int(out['agent_id'][bad])})"
+        )
+    return out
+
+
+def _check_layout(keys: dict[str, Any], pred: np.ndarray, where: str) -> dict[str, np.ndarray]:
+    """Check the id arrays' and ``pred``'s dtypes and shapes (not their values); return them
+    with the ids as int64."""
     missing = [k for k in KEY_FIELDS if k not in keys]
     if missing:
         raise SubmissionError(f"{where}: missing id array {missing[0]!r}")
@@ -370,13 +339,6 @@ def _validate(keys: dict[str, Any], pred: np.ndarray, where: str) -> dict[str, n
             raise SubmissionError(
                 f"{where}: {name!r} has shape {tuple(arr.shape)}, expected ({a},) like 'pred'"
             )
-    bad = _first_nonfinite(pred)
-    if bad is not None:
-        raise SubmissionError(
-            f"{where}: 'pred' holds NaN or Inf, first at row {bad} "
-            f"(raw_file={str(raw[bad])!r}, window_start={int(out['window_start'][bad])}, "
-            f"ego_id={int(out['ego_id'][bad])}, agent_id={int(out['agent_id'][bad])})"
-        )
     out["pred"] = pred
     return out
 

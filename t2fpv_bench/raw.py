@@ -42,7 +42,8 @@ def fetched_raw_dir() -> Path:
 
 def resolve_raw_dir(raw: str | os.PathLike[str] | None = None) -> Path:
     """Return the raw data directory: ``raw`` if given, else ``$T2FPV_BENCH_RAW``, else the
-    fetched cache.  Raise :class:`RawDataError` saying how to get the data when none exists."""
+    fetched cache.  Raise :class:`RawDataError` saying how to get the data when none exists,
+    and saying to run ``data fetch`` again when the cache holds only part of the 74 files."""
     if raw is not None:
         path = Path(raw).expanduser()
         if not path.is_dir():
@@ -55,12 +56,26 @@ def resolve_raw_dir(raw: str | os.PathLike[str] | None = None) -> Path:
             raise RawDataError(f"raw data directory {path} does not exist (from ${RAW_ENV})")
         return path
     path = fetched_raw_dir()
-    if path.is_dir() and any(path.iterdir()):
+    if path.is_dir() and any(p.is_file() for p in path.rglob("*.txt")):
+        missing = missing_fetched_files(path)
+        if missing:
+            raise RawDataError(
+                f"the raw data cache {path} is incomplete ({len(missing)} split files missing, "
+                f"e.g. {missing[0]}; a 'data fetch' did not finish): run 't2fpv-bench data "
+                "fetch' again to complete it, or pass --raw DIR"
+            )
         return path
     raise RawDataError(
         "no raw ETH/UCY data: pass --raw DIR, set "
         f"${RAW_ENV}=DIR, or download it with 't2fpv-bench data fetch' (into {path})"
     )
+
+
+def missing_fetched_files(root: Path) -> list[str]:
+    """Return the split files of the pinned download manifest absent under ``root``."""
+    from t2fpv_bench.fetch import MANIFEST
+
+    return [rel for rel, _, _ in MANIFEST if not (root / rel).is_file()]
 
 
 def natural_key(name: str) -> list[object]:

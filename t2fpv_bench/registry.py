@@ -10,7 +10,9 @@ plugin module; a module is imported when its plugin is loaded (:func:`load_plugi
 with its version (:func:`list_plugins`).  A plugin that cannot be imported, declares an
 unsupported ``api_version``, is of the wrong kind, or claims a name another distribution also
 claims is reported as a :class:`PluginProblem` (distribution, origin and reason) without
-affecting the others; ``strict=True`` turns any problem into a :class:`PluginError`.
+affecting the others; ``strict=True`` turns any problem into a :class:`PluginError`.  Whatever a
+plugin's import raises counts as such a problem, ``SystemExit`` included (only a real
+``KeyboardInterrupt`` passes through).
 
 Setting ``T2FPV_BENCH_DISABLE_PLUGIN_AUTOLOAD=1`` restricts discovery to the entry points of the
 ``t2fpv-bench`` distribution itself (the built-ins); ``pkg.module:Class`` paths still load.
@@ -56,7 +58,7 @@ class PluginSpec:
         """Import and validate the plugin class; raise :class:`PluginError` on any problem."""
         label = f"{self.kind} plugin {self.name!r} ({self.origin}) from {_dist_label(self)}"
         cls = _import_origin(self.origin, label)
-        validate_plugin_class(cls, self.kind, label)
+        _validate_isolated(cls, self.kind, label)
         return cls
 
     def refers_to(self, cls: type) -> bool:
@@ -285,8 +287,19 @@ def distribution_of_module(module: str) -> str | None:
 def _load_path(kind: str, path: str) -> type:
     label = f"{kind} plugin {path}"
     cls = _import_origin(path, label)
-    validate_plugin_class(cls, kind, label)
+    _validate_isolated(cls, kind, label)
     return cls
+
+
+def _validate_isolated(cls: Any, kind: str, label: str) -> None:
+    """:func:`validate_plugin_class`, with whatever the class's own attribute code raises
+    (a metaclass property, say) reported as a :class:`PluginError` too."""
+    try:
+        validate_plugin_class(cls, kind, label)
+    except (PluginError, KeyboardInterrupt):
+        raise
+    except BaseException as exc:  # noqa: BLE001 - plugin code
+        raise PluginError(f"{label} cannot be inspected: {describe_failure(exc)}") from None
 
 
 def _import_origin(origin: str, label: str) -> Any:
@@ -296,16 +309,33 @@ def _import_origin(origin: str, label: str) -> Any:
         raise PluginError(f"{label}: expected 'package.module:Class', got {origin!r}")
     try:
         obj: Any = importlib.import_module(module_name)
-    except Exception as exc:  # noqa: BLE001 - any import-time failure is the plugin's
-        raise PluginError(f"{label} cannot be imported: {type(exc).__name__}: {exc}") from exc
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - SystemExit too: any import failure is the plugin's
+        raise PluginError(f"{label} cannot be imported: {describe_failure(exc)}") from None
     for part in attr.split("."):
         try:
             obj = getattr(obj, part)
-        except AttributeError as exc:
+        except AttributeError:
             raise PluginError(
                 f"{label} cannot be imported: module {module_name!r} has no attribute {attr!r}"
-            ) from exc
+            ) from None
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - a module __getattr__ is plugin code too
+            raise PluginError(
+                f"{label} cannot be imported: reading {attr!r} of {module_name!r} failed: "
+                f"{describe_failure(exc)}"
+            ) from None
     return obj
+
+
+def describe_failure(exc: BaseException) -> str:
+    """One line naming what third-party code raised (``sys.exit(...)`` for a SystemExit)."""
+    if isinstance(exc, SystemExit):
+        return f"it called sys.exit({exc.code!r})"
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def _group(kind: str) -> str:

@@ -87,7 +87,7 @@ class TinyPredictor(Predictor, torch.nn.Module):
 
     name: ClassVar[str] = "tiny"
     version: ClassVar[str] = "1"
-    training: ClassVar[TrainingSpec] = TrainingSpec(lr=0.05)
+    training_spec: ClassVar[TrainingSpec] = TrainingSpec(lr=0.05)
 
     def __init__(self, noise: float = 0.1) -> None:
         torch.nn.Module.__init__(self)
@@ -229,7 +229,7 @@ class TinyTrainableImputer(Imputer, torch.nn.Module):
 
     name: ClassVar[str] = "tinyimp"
     version: ClassVar[str] = "1"
-    training: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=0.05,
+    training_spec: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=0.05,
                                                     weight_decay=0.0, epochs=3)
     loss_calls: ClassVar[int] = 0
 
@@ -312,3 +312,67 @@ class SpyPredictor(TinyPredictor):
 
     def _before_loss(self, batch: TrainingBatch) -> None:
         _spy("predictor", "loss", batch)
+
+
+# ------------------------------------------------------------------------------ forged files
+
+
+def npy_bytes(arr: np.ndarray) -> bytes:
+    """The bytes ``numpy.save`` writes for ``arr`` (a ``.npy`` member of an ``.npz``)."""
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.asarray(arr), allow_pickle=False)
+    return buf.getvalue()
+
+
+def forged_npy(descr: str, shape: tuple[int, ...], data: bytes, header_pad: int = 0) -> bytes:
+    """A ``.npy`` whose header declares ``descr`` and ``shape`` whatever ``data`` holds
+    (format 2.0; ``header_pad`` extra spaces inflate the header)."""
+    import struct
+
+    header = f"{{'descr': {descr!r}, 'fortran_order': False, 'shape': {shape!r}, }}"
+    header += " " * header_pad
+    header += " " * (-(12 + len(header) + 1) % 64) + "\n"
+    return b"\x93NUMPY\x02\x00" + struct.pack("<I", len(header)) + header.encode() + data
+
+
+def write_members(path: Path, members: dict[str, bytes]) -> Path:
+    """Write an uncompressed ``.npz`` whose members are the given raw ``.npy`` bytes."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, data in members.items():
+            zf.writestr(f"{name}.npy", data)
+    return path
+
+
+def npz_members(path: Path) -> dict[str, bytes]:
+    """The raw ``.npy`` bytes of every member of an ``.npz`` (member name without .npy)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        return {i.filename[:-4]: zf.read(i) for i in zf.infolist()}
+
+
+def rehash_manifest(root: Path) -> None:
+    """Rewrite a dataset's manifest so its file hashes and content_hash match the files."""
+    from t2fpv_bench.dataset.format import MANIFEST, canonical_hash
+    from t2fpv_bench.raw import sha256_file
+
+    manifest = json.loads((root / MANIFEST).read_text())
+    manifest["files"] = {rel: sha256_file(root / rel) for rel in manifest["files"]}
+    manifest["content_hash"] = canonical_hash(manifest["files"])
+    (root / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+# ------------------------------------------------------------------------------ slow builds
+
+
+def slow_unit(unit: Any) -> Any:
+    """Stand-in for ``build._run_unit``: append this worker's pid to ``$T2FPV_TEST_PIDS``, then
+    sleep ``$T2FPV_TEST_SLEEP`` seconds (default 60) and fail (a unit that never finishes)."""
+    with open(os.environ["T2FPV_TEST_PIDS"], "a") as fh:
+        fh.write(f"{os.getpid()}\n")
+    time.sleep(float(os.environ.get("T2FPV_TEST_SLEEP", "60")))
+    raise RuntimeError("slow_unit is not meant to finish")

@@ -196,7 +196,7 @@ def test_evaluate_is_order_free_and_table(dataset: Path, tmp_path: Path, capsys)
         fde.mean())
     rc, stdout, _ = _run(capsys, "evaluate", str(path), "--dataset", str(dataset))
     assert rc == 0 and stdout.splitlines()[1].split()[:3] == ["fold", "agents", "minADE"]
-    assert stdout.splitlines()[2].split()[:3] == ["hotel", str(sd.num_agents),
+    assert stdout.splitlines()[3].split()[:3] == ["hotel", str(sd.num_agents),
                                                    f"{ade.mean():.3f}"]
 
 
@@ -256,3 +256,35 @@ def test_predict_errors(dataset: Path, tmp_path: Path, capsys) -> None:
     err = _error(capsys, *base, "--imputer", "linear", "--predictor", "evalplug_mod:Learned")
     assert "trainable" in err and "t2fpv-bench run" in err
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("k", [21, 40, 19])
+def test_evaluate_refuses_any_k_but_20_in_a_subprocess(dataset: Path, tmp_path: Path,
+                                                        k: int) -> None:
+    import os
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    sd = Dataset.open(dataset).split("eth", "test")
+    keys = {k_: np.asarray(v) for k_, v in sd.agent_keys().items()}
+    gt = np.asarray(sd.arrays["gt_fut"])
+
+    def evaluate(path: Path) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "t2fpv_bench", "evaluate", str(path), "--dataset",
+             str(dataset), "--json"], cwd=repo, capture_output=True, text=True, timeout=120,
+            env={**os.environ, "PYTHONPATH": str(repo)})
+
+    # K exact copies of the ground truth: with more samples minADE could only drop
+    many = write_predictions(tmp_path / f"k{k}.npz", keys, np.repeat(gt[:, None], k, axis=1))
+    before = many.read_bytes()
+    done = evaluate(many)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == (f"t2fpv-bench: error: {many}: 'pred' has K={k} samples per agent, "
+                           "expected K=20\n")
+    assert many.read_bytes() == before
+    ok = write_predictions(tmp_path / "k20.npz", keys, np.repeat(gt[:, None], 20, axis=1))
+    done = evaluate(ok)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["folds"]["eth"]["min_ade"] == pytest.approx(0.0, abs=1e-6)

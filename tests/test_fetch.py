@@ -136,3 +136,52 @@ def test_cli_error_is_one_line(server, tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert err[-1].startswith("t2fpv-bench: error: ") and MANIFEST[0][0] in err[-1]
+
+
+def _tree(root: Path) -> list[str]:
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*")) if root.exists() \
+        else []
+
+
+def test_failed_fetch_leaves_no_empty_folder_and_later_commands_say_fetch(
+        server, tmp_path, capsys, monkeypatch):
+    from t2fpv_bench.raw import cache_root, resolve_raw_dir
+
+    monkeypatch.delenv("T2FPV_BENCH_RAW", raising=False)
+    server.drop[MANIFEST[0][0]] = 10  # the very first file never arrives
+    with pytest.raises(RawDataError, match="failed after 2 attempts"):
+        fetch(url=server.url, progress=False, retries=2, backoff=0)
+    assert _tree(cache_root()) == []  # no empty eth/test folder (nor its parents) left behind
+    with pytest.raises(RawDataError, match="t2fpv-bench data fetch") as exc:
+        resolve_raw_dir()
+    assert "missing raw folder" not in str(exc.value)
+    out = tmp_path / "ds"
+    rc = main(["build", "--out", str(out), "--source", "bev"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "'t2fpv-bench data fetch'" in err
+    assert not out.exists()
+
+
+def test_interrupted_fetch_is_reported_as_incomplete(server, tmp_path, capsys, monkeypatch):
+    from t2fpv_bench.raw import fetched_raw_dir, resolve_raw_dir
+
+    monkeypatch.delenv("T2FPV_BENCH_RAW", raising=False)
+    server.drop[MANIFEST[3][0]] = 10  # three files arrive, the fourth never does
+    with pytest.raises(RawDataError):
+        fetch(url=server.url, progress=False, retries=1, backoff=0)
+    kept = [p for p in _tree(fetched_raw_dir()) if p.endswith(".txt")]
+    assert kept == sorted(p for p, _, _ in MANIFEST[:3])  # completed files are kept (resume)
+    with pytest.raises(RawDataError) as exc:
+        resolve_raw_dir()
+    msg = str(exc.value)
+    assert "\n" not in msg and "missing raw folder" not in msg
+    assert f"is incomplete (71 split files missing, e.g. {MANIFEST[3][0]}" in msg
+    assert "run 't2fpv-bench data fetch' again" in msg
+    rc = main(["build", "--out", str(tmp_path / "ds"), "--source", "bev"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is incomplete" in err and not (tmp_path / "ds").exists()
+    # the next fetch completes the cache and the raw directory resolves
+    server.drop.clear()
+    res = fetch(url=server.url, progress=False, backoff=0)
+    assert len(res.downloaded) == 71 and len(res.skipped) == 3
+    assert resolve_raw_dir() == fetched_raw_dir()

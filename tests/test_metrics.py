@@ -1,4 +1,4 @@
-"""Metrics equal a direct loop transcription of REFERENCE.md's definitions."""
+"""Metrics equal a direct loop transcription of the definitions of docs/reference.md, "Metrics"."""
 
 from __future__ import annotations
 
@@ -152,3 +152,22 @@ def test_fold_average() -> None:
     assert fold_average({f: float(i) for i, f in enumerate("abcde")}) == pytest.approx(2.0)
     with pytest.raises(MetricInputError):
         fold_average({"a": {"x": 1.0}, "b": {"y": 1.0}})
+
+
+def test_history_error_splits_missing_points_by_position() -> None:
+    gt = np.zeros((3, 8, 2))
+    hist = np.zeros((3, 8, 2))
+    valid = np.ones((3, 8), bool)
+    valid[0, :2] = False  # before the first detection: errors 1 and 3
+    hist[0, 0], hist[0, 1] = [1.0, 0.0], [0.0, 3.0]
+    valid[0, 4] = False  # in a gap: error 2
+    hist[0, 4] = [2.0, 0.0]
+    valid[1, 6:] = False  # after the last detection: errors 4 and 6
+    hist[1, 6], hist[1, 7] = [4.0, 0.0], [0.0, 6.0]
+    valid[2] = False  # no detection at all: counted after the last
+    hist[2] = 10.0
+    out = history_error(hist, gt, valid)
+    assert out["before_first"] == pytest.approx(2.0)
+    assert out["between"] == pytest.approx(2.0)
+    assert out["after_last"] == pytest.approx((4 + 6 + 8 * np.sqrt(200)) / 10)
+    assert history_error(hist, gt, np.ones((3, 8), bool))["between"] is None

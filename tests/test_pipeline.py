@@ -14,22 +14,11 @@ from t2fpv_bench.errors import PluginError
 from t2fpv_bench.imputers import LinearImputer, SmoothImputer, holt_smooth
 from t2fpv_bench.interp import fill_linear
 from t2fpv_bench.pipeline import chunk_seed, impute_history, run_inference
+from t2fpv_bench.testing import make_batch
 
 
 def _batch(num_scenes: int = 7, seed: int = 0) -> TrainingBatch:
-    rng = np.random.default_rng(seed)
-    sizes = rng.integers(1, 5, num_scenes)
-    start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    n = int(start[-1])
-    xy = np.cumsum(rng.normal(size=(n, 20, 2)) * 0.4, axis=1).astype(np.float32)
-    is_ego = np.zeros(n, bool)
-    is_ego[start[:-1]] = True
-    valid = rng.random((n, 8)) < 0.6
-    valid[:, [1, 6]] = True
-    valid[is_ego] = True
-    obs = np.where(valid[..., None], xy[:, :8], np.nan).astype(np.float32)
-    heading = np.zeros((n, 8), np.float32)
-    return TrainingBatch(obs, valid, heading, is_ego, start, gt_hist=xy[:, :8], gt_fut=xy[:, 8:])
+    return make_batch(num_scenes, (1, 4), 0.4, seed=seed, training=True)
 
 
 class CVPredictor(Predictor):

@@ -160,3 +160,35 @@ def test_size_bound_covers_float64_k20() -> None:
 def test_row_folds() -> None:
     f, s = row_folds(np.array(["eth/test/a.txt", "univ/val/b.txt", "junk.txt"]))
     assert list(f) == ["eth", "univ", ""] and list(s) == ["test", "val", ""]
+
+
+def test_forged_headers_are_refused_before_allocating(tmp_path: Path) -> None:
+    from tests import support
+
+    keys, pred = _keys(4), _pred(4)
+    members = {k: support.npy_bytes(v) for k, v in keys.items()}
+    data = pred.tobytes()
+
+    def refused(name: str, pred_member: bytes, *expected: str, **other: bytes) -> str:
+        path = support.write_members(tmp_path / name, {**members, **other, "pred": pred_member})
+        before = path.read_bytes()
+        with pytest.raises(SubmissionError) as exc:
+            read_predictions(path)
+        msg = _one_line(exc)
+        assert msg.startswith(f"{path}: ") and all(e in msg for e in expected), msg
+        assert path.read_bytes() == before
+        return msg
+
+    refused("rows.npz", support.forged_npy("<f4", (10**11, 20, 12, 2), data),
+            "'pred.npy' declares shape (100000000000, 20, 12, 2) of <f4 "
+            "(192000000000000 bytes) but holds 7680 bytes of data")
+    msg = refused("header.npz", support.forged_npy("<f4", (4, 20, 12, 2), data, 200_000),
+                  "'pred.npy' has a ", "-byte .npy header, more than the 10000 bytes")
+    assert "pickle" not in msg
+    # an id array (read by numpy.load before this check existed: a MemoryError traceback)
+    refused("ids.npz", support.npy_bytes(pred),
+            "'agent_id.npy' declares shape (100000000000,) of <i8 (800000000000 bytes) but "
+            "holds 32 bytes", agent_id=support.forged_npy("<i8", (10**11,), bytes(32)))
+    # a consistent header of the wrong layout is refused by the header too, as before
+    refused("tail.npz", support.forged_npy("<f4", (4, 20, 24), data),
+            "'pred' has shape (4, 20, 24), expected [A, K, 12, 2]")

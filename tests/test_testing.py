@@ -136,9 +136,20 @@ def test_torch_plugins_pass_and_get_tensors() -> None:
 
         def predict(self, batch, history, k=20, seed=0):
             seen.append(type(history))
-            assert isinstance(batch.obs, torch.Tensor) and not self.training
-            assert not torch.is_grad_enabled()
+            assert isinstance(batch.obs, torch.Tensor)
+            # inference calls run in eval mode without autograd; only loss() (the
+            # training_spec check) calls it in training mode
+            assert not self.training and not torch.is_grad_enabled() or self._in_loss
             return super().predict(batch, history, k, seed)
+
+        _in_loss = False
+
+        def loss(self, batch, history):
+            self._in_loss = True
+            try:
+                return super().loss(batch, history)
+            finally:
+                self._in_loss = False
 
     check_corrector(TorchCorrector)
     check_predictor(Recording)

@@ -1,1 +1,17 @@
-"""One module per ``t2fpv-bench`` sub-command; each exposes ``register(subparsers)``."""
+"""One module per ``t2fpv-bench`` sub-command; each exposes ``register(subparsers)``.
+
+Commands only parse arguments and print; the work is done by the library they call."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_folds_argument(p: argparse.ArgumentParser, default_help: str) -> None:
+    """The one fold selector of every command: ``--folds FOLD [FOLD ...]`` (``--fold FOLD``,
+    repeatable, is the same option); ``args.folds`` is None when none was given."""
+    from t2fpv_bench.raw import FOLDS
+
+    p.add_argument("--folds", "--fold", dest="folds", nargs="+", action="extend",
+                   choices=FOLDS, metavar="FOLD", default=None,
+                   help=f"folds ({' '.join(FOLDS)}); default: {default_help}")

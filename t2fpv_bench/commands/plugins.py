@@ -3,7 +3,9 @@
 ``plugins list`` imports every registered plugin to show its version; a plugin that cannot be
 loaded is reported (stderr, or ``errors`` in ``--json``) without hiding the others, unless
 ``--strict``.  ``plugins doctor`` runs the conformance kit (:mod:`t2fpv_bench.testing`) on each
-plugin and prints one PASS/FAIL line per plugin; it exits 1 when any plugin fails.
+plugin and prints one PASS/FAIL line per plugin; it exits 1 when any plugin fails.  Whatever a
+plugin raises while it is imported or checked (``sys.exit`` included, a real Ctrl-C aside) is
+that plugin's failure, never the tool's.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 from t2fpv_bench import registry
 from t2fpv_bench.api import KINDS
 from t2fpv_bench.errors import PluginError
+from t2fpv_bench.tables import FORMATS
 
 _COLUMNS = ("kind", "name", "version", "api_version", "distribution", "origin")
 _HEADERS = ("KIND", "NAME", "VERSION", "API", "DISTRIBUTION", "ORIGIN")
@@ -32,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p_list.add_argument(
         "--strict", action="store_true", help="fail when any plugin cannot be loaded"
     )
+    p_list.add_argument("--format", choices=FORMATS, default="text",
+                        help="table format: text (default), md, csv, tex, json")
     p_list.set_defaults(func=_list)
 
     p_doc = psub.add_parser("doctor", help="run the conformance kit on plugins")
@@ -49,8 +54,11 @@ def _list(args: argparse.Namespace) -> int:
         out = {"plugins": plugins, "errors": [p.as_dict() for p in problems]}
         print(json.dumps(out, indent=2, sort_keys=False))
         return 0
-    rows = [tuple(_cell(p[c]) for c in _COLUMNS) for p in plugins]
-    _print_table(_HEADERS, rows)
+    from t2fpv_bench.tables import Table
+
+    table = Table(_HEADERS, [[p[c] for c in _COLUMNS] for p in plugins],
+                  align=["l"] * len(_HEADERS))
+    print(table.render(args.format))
     for problem in problems:
         print(f"t2fpv-bench: warning: {problem.error}", file=sys.stderr)
     return 0
@@ -74,11 +82,23 @@ def _doctor(args: argparse.Namespace) -> int:
         if ":" in name:  # a class given by path: show the name it is registered (or known) as
             entry["name"] = info["name"]
         entry.update({k: v for k, v in info.items() if k not in ("name", "kind")})
-        checks = run_checks(cls, kind, name)
-        failed = [c for c in checks if not c.passed]
+        try:
+            checks = run_checks(cls, kind, name)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - plugin code (sys.exit included)
+            entry.update(status="FAIL", checks_run=0, failed_checks=["checks"],
+                         failed_check="checks",
+                         message=f"the plugin stopped the checks: "
+                                 f"{registry.describe_failure(exc)}")
+            results.append(entry)
+            continue
+        failed = [c for c in checks if not c.passed and c.expected_failure is None]
         entry.update(
             status="FAIL" if failed else "PASS",
             checks_run=len(checks),
+            expected_failures={c.name: c.expected_failure for c in checks
+                               if c.expected_failure is not None},
             failed_checks=[c.name for c in failed],
             failed_check=failed[0].name if failed else None,
             message=failed[0].message if failed else None,
@@ -92,7 +112,9 @@ def _doctor(args: argparse.Namespace) -> int:
         for r in results:
             head = f"{r['status']}  {r['kind']:<9}  {r['name']:<{width}}"
             if r["status"] == "PASS":
-                print(f"{head}  ({r['checks_run']} checks)")
+                xfail = len(r.get("expected_failures") or {})
+                note = f", {xfail} expected to fail" if xfail else ""
+                print(f"{head}  ({r['checks_run']} checks{note})")
             else:
                 extra = len(r["failed_checks"]) - 1
                 more = f" (+{extra} more failing)" if extra > 0 else ""
@@ -113,13 +135,3 @@ def _doctor_targets(names: list[str]) -> list[tuple[str, str, Any]]:
     for name in names:
         out.extend((kind, n, None) for kind, n in registry.find_plugin(name))
     return out
-
-
-def _cell(value: Any) -> str:
-    return "-" if value is None else str(value)
-
-
-def _print_table(headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
-    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(headers)]
-    for row in [headers, *rows]:
-        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())

@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.commands import add_folds_argument
+from t2fpv_bench.tables import FORMATS
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -27,14 +28,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cofe", action="store_true", help="use the CoFE corrector")
     p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
                    help="CoFE training: faithful (reference: predictor gradient does not reach "
-                   "CoFE; default) or e2e (true end-to-end)")
+                   "CoFE; default) or e2e (true end-to-end); same as --corrector-opt mode=...")
+    for kind in ("imputer", "corrector", "predictor"):
+        p.add_argument(f"--{kind}-opt", action="append", default=None, metavar="KEY=VALUE",
+                       help=f"{kind} constructor option (repeatable; values read as JSON when "
+                       "they parse, else as text); recorded in the result")
     p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
                    help="training budget (default paper = reference hyperparameters)")
-    p.add_argument("--folds", nargs="+", choices=FOLDS, default=list(FOLDS), metavar="FOLD",
-                   help=f"folds to run (default all: {' '.join(FOLDS)})")
+    add_folds_argument(p, "all five")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1, as reference)")
     p.add_argument("--lr", type=float, default=None,
-                   help="learning rate (default: the predictor's reference lr, else 1e-4)")
+                   help="learning rate (default: the predictor's declared reference lr)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                   help="where to train and test (default cpu; recorded)")
     p.add_argument("--dataset", type=Path, default=None, help="built dataset directory")
     p.add_argument("--raw", type=Path, default=None,
                    help="raw ETH/UCY data to build the default sim dataset from "
@@ -48,40 +54,54 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="torch CPU threads (default 1; recorded, numbers depend on it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print only the result record (JSON)")
+    p.add_argument("--format", choices=FORMATS, default="text",
+                   help="format of the per-fold table (text, md, csv, tex, json)")
     p.set_defaults(func=handle)
 
 
-def handle(args: argparse.Namespace) -> int:
-    """Run the benchmark and print the per-fold table (or the JSON record)."""
+def config_from_args(args: argparse.Namespace) -> object:
+    """The :class:`~t2fpv_bench.runs.RunConfig` the arguments describe."""
     from t2fpv_bench.errors import BenchError
-    from t2fpv_bench.runner import RunConfig, format_table, run
+    from t2fpv_bench.raw import FOLDS
+    from t2fpv_bench.runs import RunConfig, parse_options
 
     corrector = args.corrector
     if args.cofe:
         if corrector not in (None, "cofe"):
             raise BenchError(f"--cofe and --corrector {corrector} contradict each other")
         corrector = "cofe"
-    options = {}
+    options = {kind: parse_options(getattr(args, f"{kind}_opt"), f"--{kind}-opt")
+               for kind in ("imputer", "corrector", "predictor")}
     if args.cofe_mode is not None:
         if corrector != "cofe":
             raise BenchError("--cofe-mode needs --cofe")
-        options["mode"] = args.cofe_mode
-    elif corrector == "cofe":
-        options["mode"] = "faithful"
-    if args.threads < 1 or args.workers < 1:
-        raise BenchError("--threads and --workers must be at least 1")
-    config = RunConfig(
+        if options["corrector"].get("mode", args.cofe_mode) != args.cofe_mode:
+            raise BenchError("--cofe-mode and --corrector-opt mode=... contradict each other")
+        options["corrector"]["mode"] = args.cofe_mode
+    return RunConfig(
         imputer=args.imputer, predictor=args.predictor, corrector=corrector,
-        corrector_options=options, profile=args.profile, folds=args.folds, seed=args.seed,
-        dataset=args.dataset, raw=args.raw, out=args.out, workers=args.workers,
-        threads=args.threads, lr=args.lr, progress=not args.no_progress,
+        imputer_options=options["imputer"], corrector_options=options["corrector"],
+        predictor_options=options["predictor"], profile=args.profile,
+        folds=args.folds or FOLDS, seed=args.seed, dataset=args.dataset, raw=args.raw,
+        out=args.out, workers=args.workers, threads=args.threads, lr=args.lr,
+        device=args.device, progress=not args.no_progress,
     )
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run the benchmark and print the per-fold table (or the JSON record)."""
+    from t2fpv_bench.runs import record_table, run
+
+    config = config_from_args(args)
     record = run(config)
     if args.json:
         print(json.dumps(record, indent=2, allow_nan=False))
-    else:
+        return 0
+    table = record_table(record)
+    if args.format == "text":
         print(f"run {record['run']} ({record['profile']['name']} profile, seed "
               f"{record['seed']}, dataset {record['dataset']['content_hash'][:12]})")
-        print(format_table(record))
-        print(f"record: {Path(config.out) / 'result.json'}", file=sys.stderr)
+    print(table.render(args.format))
+    out = config.out if config.out is not None else Path("runs") / record["run"]
+    print(f"record: {Path(out) / 'result.json'}", file=sys.stderr)
     return 0

@@ -179,7 +179,7 @@ class Dataset:
             rel = f"{fold}/{split}.npz"
             path = self.root / rel
             try:
-                arrays = read_npz(path)
+                arrays = read_npz(path, layout=SPLIT_SPEC)
             except (OSError, ValueError) as exc:
                 raise DatasetError(f"{path}: cannot read ({exc})") from None
             _check_arrays(path, arrays)

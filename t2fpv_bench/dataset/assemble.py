@@ -2,7 +2,7 @@
 
 One scene per ego window: row 0 is the ego (perfect history and future), then the agents it
 "detected", ordered by pedestrian id.  For the ``sim`` source those are the tracker's tracks
-matched to visible ground truth (REFERENCE.md):
+matched to visible ground truth (docs/reference.md, "Data"):
 
 * tracks with fewer than ``min_track_points`` (3) valid points among the 8 observed are dropped,
   the rest filled with :func:`t2fpv_bench.interp.fill_linear`;

@@ -11,11 +11,13 @@ put together in unit order, so the bytes do not depend on the number of workers.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
+import signal
 import sys
+import time
 import uuid
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +25,11 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench import __version__
+
+try:  # POSIX: partial directories of running builds are marked by a lock the OS releases
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: stale partial dirs are judged by age only
+    fcntl = None  # type: ignore[assignment]
 from t2fpv_bench.dataset import balance
 from t2fpv_bench.dataset.assemble import (
     MIN_PIXELS,
@@ -54,6 +61,10 @@ CHUNK = 1024
 #: Most windows scored by the tracker metrics as one motmetrics sequence (speed only: the counts
 #: of a group equal the sums of its windows' counts).
 EVAL_GROUP = 32
+#: Lock file inside a partial build directory, held by the build writing it.
+PARTIAL_LOCK = ".lock"
+#: A partial directory without a lock file counts as stale after this many idle seconds.
+STALE_AFTER_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -218,20 +229,83 @@ def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[tuple[Sce
                 results[i] = _run_unit(unit)
                 bar.update(1)
         else:
-            pool = ProcessPoolExecutor(max_workers=workers)
+            # workers ignore SIGINT: a Ctrl-C (sent to the whole process group) is the parent's
+            # to handle, and it ends the pool at once
+            pool = multiprocessing.get_context().Pool(workers, initializer=_ignore_sigint)
             try:
-                futures = {pool.submit(_run_unit, u): i for i, u in enumerate(units)}
-                for fut in as_completed(futures):
-                    results[futures[fut]] = fut.result()
+                for i, result in pool.imap_unordered(_run_indexed, enumerate(units)):
+                    results[i] = result
                     bar.update(1)
             except BaseException:
-                # failure or Ctrl-C: drop the queued units instead of running them to the end
-                pool.shutdown(wait=False, cancel_futures=True)
+                # failure or Ctrl-C: stop the running units too, not only the queued ones
+                pool.terminate()
+                pool.join()
                 raise
-            pool.shutdown()
+            pool.close()
+            pool.join()
     finally:
         bar.close()
     return results
+
+
+def _run_indexed(item: tuple[int, _Unit]) -> tuple[int, tuple[Scenes, np.ndarray]]:
+    return item[0], _run_unit(item[1])
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _lock_partial(tmp: Path) -> Any:
+    """Mark ``tmp`` as the partial directory of a running build: an exclusive lock on
+    ``tmp/.lock`` that the OS drops when this process ends, however it ends (SIGKILL too).
+    Return the open lock file (keep it open while building)."""
+    fh = open(tmp / PARTIAL_LOCK, "w")  # noqa: SIM115 - held for the whole build
+    fh.write(f"{os.getpid()}\n")
+    fh.flush()
+    if fcntl is not None:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fh
+
+
+def _partial_is_stale(path: Path, now: float) -> bool:
+    """True when no running build owns the partial directory ``path``: its lock file is not
+    locked, or (no lock file, e.g. an older build, or no ``fcntl``) it is untouched for
+    :data:`STALE_AFTER_S` seconds."""
+    lock = path / PARTIAL_LOCK
+    if fcntl is None or not lock.is_file():
+        return now - path.stat().st_mtime > STALE_AFTER_S
+    try:
+        fd = os.open(lock, os.O_RDONLY)  # never creates it (a finishing build removes it)
+    except OSError:
+        return False  # gone meanwhile: its build is just renaming it into place
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False  # held (BlockingIOError): a build is writing there now
+    finally:
+        os.close(fd)
+    return True
+
+
+def clean_stale_partials(parent: str | os.PathLike[str]) -> list[Path]:
+    """Remove the ``.<name>.partial-*`` directories in ``parent`` left by builds that were
+    killed (SIGKILL, power loss) before they could clean up; return those removed.  The
+    partial directory of a build still running is never touched (see :func:`_lock_partial`).
+    """
+    parent = Path(parent)
+    if not parent.is_dir():
+        return []
+    removed = []
+    now = time.time()
+    for path in sorted(parent.glob(".*.partial-*")):
+        try:
+            if path.is_dir() and not path.is_symlink() and _partial_is_stale(path, now):
+                shutil.rmtree(path)
+                removed.append(path)
+        except OSError:  # vanished meanwhile, or not ours to delete: leave it
+            continue
+    return removed
 
 
 def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
@@ -299,7 +373,10 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
 
     ``params`` is a ``PerceptionParams`` (default: the package defaults; for ``bev`` only the
     camera heading model is used).  ``tracking_windows``: windows per fold/split on which the
-    tracker is scored (``sim``).  The directory appears complete or not at all.
+    tracker is scored (``sim``).  The directory appears complete or not at all: it is written
+    as a hidden ``.<name>.partial-*`` sibling, renamed into place when complete and removed on
+    failure or Ctrl-C (which also stops every worker at once); one left by a build that was
+    killed outright is removed by the next build into the same parent (said on stderr).
     """
     if source not in SOURCES:
         raise DatasetError(f"unknown source {source!r}: expected one of {', '.join(SOURCES)}")
@@ -307,6 +384,9 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
+    for stale in clean_stale_partials(out.parent):
+        print(f"t2fpv-bench: removed {stale}, the unfinished output of a build that was killed",
+              file=sys.stderr)
     params = _default_params(params)
     contents, plans, raw_hashes = _plan(raw_dir, int(tracking_windows))
     units = _units(contents, source, params, seed)
@@ -329,6 +409,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
     tmp.mkdir()
+    lock = _lock_partial(tmp)
     done = False
     try:
         files: dict[str, str] = {}
@@ -356,6 +437,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         }
         text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
         (tmp / MANIFEST).write_text(text, encoding="utf-8")
+        (tmp / PARTIAL_LOCK).unlink()  # not part of the dataset (the open file keeps the lock)
         if out.exists():
             trash = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:12]}"
             os.replace(out, trash)
@@ -367,6 +449,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     finally:
         if not done:
             shutil.rmtree(tmp, ignore_errors=True)
+        lock.close()
     return out
 
 

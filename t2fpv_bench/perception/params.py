@@ -12,7 +12,7 @@ from pathlib import PurePath
 
 #: Seconds per step of a standard ETH/UCY split file (frame ids step by 10 at 25 fps).
 STEP_SECONDS = 0.4
-#: Seconds per step of the resampled ``eth`` scene content (REFERENCE.md "Data").
+#: Seconds per step of the resampled ``eth`` scene content (docs/reference.md, "Data").
 ETH_STEP_SECONDS = 0.4 * 5.0 / 3.0
 
 

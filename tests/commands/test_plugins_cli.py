@@ -125,3 +125,77 @@ def test_plugins_needs_an_action(argv, capsys) -> None:
     with pytest.raises(SystemExit) as info:
         main(argv)
     assert info.value.code == 2
+
+
+EXITING_PREDICTOR = """
+from t2fpv_bench.api import Predictor
+
+
+class Plug(Predictor):
+    name = "{name}"
+    version = "1"
+    api_version = 1
+
+    def predict(self, batch, history, k=20, seed=0):
+        raise SystemExit(4)
+"""
+
+
+class Custom(BaseException):
+    """Not an Exception: what a careless plugin might raise."""
+
+
+def test_plugin_exiting_or_raising_base_exception_at_import_is_isolated(
+        capsys, tmp_path, monkeypatch) -> None:
+    exiter, base, good = (unique(tmp_path, s) for s in ("exiter", "baseexc", "fineimp"))
+    fake_dist(tmp_path / "site", "rude-dist",
+              {"t2fpv_bench.predictors": {"exiter": f"{exiter}:P", "baser": f"{base}:P"},
+               "t2fpv_bench.imputers": {"fineimp": f"{good}:Plug"}},
+              {exiter: "import sys\nsys.exit(3)\n",
+               base: "from tests.commands.test_plugins_cli import Custom\nraise Custom('odd')\n",
+               good: GOOD_IMPUTER.format(name="fineimp")}, monkeypatch)
+    rc, out, err = run(capsys, "plugins", "list")
+    assert rc == 0
+    assert any(line.split()[:2] == ["imputer", "fineimp"] for line in out.splitlines())
+    assert any(line.split()[:2] == ["predictor", "cv"] for line in out.splitlines())
+    warnings = err.splitlines()
+    (exit_line,) = [w for w in warnings if "'exiter'" in w]
+    assert exit_line.startswith("t2fpv-bench: warning: predictor plugin 'exiter'")
+    assert "rude-dist cannot be imported: it called sys.exit(3)" in exit_line
+    (base_line,) = [w for w in warnings if "'baser'" in w]
+    assert "cannot be imported: Custom: odd" in base_line
+    rc, out, _ = run(capsys, "plugins", "list", "--json")
+    assert rc == 0
+    doc = json.loads(out)
+    errors = {e["name"]: e for e in doc["errors"]}
+    assert "it called sys.exit(3)" in errors["exiter"]["error"]
+    assert errors["baser"]["distribution"] == "rude-dist"
+    assert ("imputer", "fineimp") in {(p["kind"], p["name"]) for p in doc["plugins"]}
+    rc, out, err = run(capsys, "plugins", "doctor", "exiter", "fineimp")
+    assert rc == 1 and err == ""
+    bad, fine = out.splitlines()
+    assert bad.startswith("FAIL") and "load: " in bad and "it called sys.exit(3)" in bad
+    assert fine.startswith("PASS") and "fineimp" in fine
+    rc, out, err = run(capsys, "plugins", "list", "--strict")
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "sys.exit(3)" in err
+
+
+def test_plugin_exiting_inside_a_check_fails_only_itself(capsys, tmp_path, monkeypatch) -> None:
+    mod = unique(tmp_path, "checkexit")
+    fake_dist(tmp_path / "site", "exit-dist",
+              {"t2fpv_bench.predictors": {"quitter": f"{mod}:Plug"}},
+              {mod: EXITING_PREDICTOR.format(name="quitter")}, monkeypatch)
+    rc, out, _ = run(capsys, "plugins", "doctor", "quitter", "cv", "--json")
+    assert rc == 1
+    results = {r["name"]: r for r in json.loads(out)["results"]}
+    assert results["cv"]["status"] == "PASS"
+    assert results["quitter"]["status"] == "FAIL"
+    assert "sys.exit(4)" in results["quitter"]["message"]
+
+
+def test_real_ctrl_c_at_import_still_interrupts(capsys, tmp_path, monkeypatch) -> None:
+    mod = unique(tmp_path, "ctrlc")
+    fake_dist(tmp_path / "site", "ctrlc-dist", {"t2fpv_bench.imputers": {"ctrlc": f"{mod}:Plug"}},
+              {mod: "raise KeyboardInterrupt\n"}, monkeypatch)
+    rc, out, err = run(capsys, "plugins", "list")
+    assert rc == 130 and out == "" and err == "t2fpv-bench: interrupted\n"

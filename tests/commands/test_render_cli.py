@@ -16,13 +16,18 @@ from t2fpv_bench.raw import read_split_file
 FILE = "zara1/test/crowds_zara01.txt"
 
 
+#: An (ego id, frame id) whose window ends at that frame and where the ego sees three people and
+#: detects two of them (found by rendering a few windows of the file).
+CASE = (9, 250)
+
+
 @pytest.fixture(scope="module")
 def case(raw_dir: Path) -> tuple[int, int]:
-    """An (ego id, frame id) whose window ends at that frame and where the ego sees someone."""
+    """:data:`CASE`, checked to be the last observed frame of one of the ego's windows."""
     traj = read_split_file(raw_dir / FILE, FILE)
-    win = ego_windows(traj)
-    e, s = win[len(win) // 3]
-    return int(traj.ped_ids[e]), int(traj.frames[s + 7])
+    ends = {(int(traj.ped_ids[e]), int(traj.frames[s + 7])) for e, s in ego_windows(traj)}
+    assert CASE in ends
+    return CASE
 
 
 def test_render_writes_png_and_json(raw_dir: Path, tmp_path: Path, case, capsys) -> None:
@@ -36,7 +41,8 @@ def test_render_writes_png_and_json(raw_dir: Path, tmp_path: Path, case, capsys)
     assert summary["file"] == FILE
     img = cv2.imread(str(out))
     assert img.shape == (480, 640 + 480, 3)
-    assert summary["visible_pixels"]  # this ego sees someone
+    assert len(summary["visible_pixels"]) == 3  # this ego sees three pedestrians
+    assert len(summary["detections"]) == 2  # and detects two: the loop below has work
     # every detected pedestrian is drawn in the segmentation with a box inside the image
     for det in summary["detections"]:
         x0, y0, x1, y1 = det["box"]

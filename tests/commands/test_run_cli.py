@@ -4,13 +4,14 @@ dataset (built once from raw data into the cache, then reused and verified)."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 from t2fpv_bench import cli
+from t2fpv_bench.dataset.cache import open_dataset
 from t2fpv_bench.errors import DatasetError
-from t2fpv_bench.runner import open_dataset
 from tests import support as S
 
 SUP = "tests.support"
@@ -119,7 +120,7 @@ def test_sgnet_with_cofe_e2e_runs_end_to_end(tmp_path, capsys):
                    "--json"])
     assert rc == 0
     record = json.loads(capsys.readouterr().out)
-    assert record["run"] == "linear-cofe_e2e-sgnet-smoke-seed1"
+    assert re.fullmatch(r"linear-cofe_[0-9a-f]{8}-sgnet-smoke-seed1", record["run"])
     assert record["plugin_config"]["corrector"]["mode"] == "e2e"
     assert record["plugins"]["predictor"]["name"] == "sgnet"
     fold = record["folds"]["zara1"]

@@ -44,8 +44,7 @@ def test_parameter_count(layer_norm: bool, count: int) -> None:
 
 def test_registered_and_conforms() -> None:
     assert load_plugin("corrector", "cofe") is CoFE
-    check_corrector(CoFE)
-    check_corrector(CoFE(mode="e2e"))
+    check_corrector(CoFE(mode="e2e"))  # the defaults: tests/test_builtins_conformance.py
     with pytest.raises(ValueError, match="mode"):
         CoFE(mode="joint")
 

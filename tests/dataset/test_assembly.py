@@ -151,3 +151,13 @@ def test_assemble_bev_scene_and_card():
     both = concat_scenes([sc.select(np.array([2])), sc.select(np.array([0]))])
     assert both.agent_id.tolist() == [2, 1, 3, 4, 1, 2, 3, 4]
     assert both.scene_start.tolist() == [0, 4, 8]
+
+
+def test_matching_cost_is_mean_distance_not_mean_squared_distance():
+    traj = _scene()
+    g1 = _gt(traj, 1)
+    steady = g1 + [0.0, 2.0]  # 2 m off at every step: mean distance 2, mean squared 4
+    jump = g1.copy()
+    jump[3, 1] += 12.0  # exact but one 12 m outlier: mean distance 1.5, mean squared 18
+    g, t = match_tracks(np.array([0]), g1[None], np.array([0, 0]), np.stack([steady, jump]), 1)
+    assert (g.tolist(), t.tolist()) == ([0], [1])  # mean squared distance would pick `steady`

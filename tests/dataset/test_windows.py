@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from t2fpv_bench.dataset.windows import agents_in_window, ego_windows, full_track_mask
-from t2fpv_bench.raw import FOLDS, RawTrajectories, read_split_file, split_files
+from t2fpv_bench.raw import (
+    FOLDS,
+    RawTrajectories,
+    parse_split_text,
+    read_split_file,
+    split_files,
+)
 
 
 def _traj(present: np.ndarray, ped_ids=None) -> RawTrajectories:
@@ -49,9 +55,14 @@ def test_short_file_has_no_windows():
 
 
 def test_order_is_start_then_agent_id():
-    present = np.ones((21, 3), bool)
-    w = ego_windows(_traj(present, ped_ids=[2, 5, 11]))
-    assert w.tolist() == [[0, 0], [1, 0], [2, 0], [0, 1], [1, 1], [2, 1]]
+    # ids appear in the file as 11, 2, 5 (and frames out of order): neither file order nor
+    # first appearance is id order, so only a sort by (start, id) gives the expected rows
+    rows = [(f, pid) for f in [*range(10, 21), *range(0, 10)] for pid in (11, 2, 5)]
+    text = "".join(f"{f * 10}\t{pid}\t{pid * 0.5}\t{f * 0.1}\n" for f, pid in rows)
+    traj = parse_split_text(text, "x.txt")
+    w = ego_windows(traj)
+    got = [(int(traj.frames[s]), int(traj.ped_ids[c])) for c, s in w.tolist()]
+    assert got == [(0, 2), (0, 5), (0, 11), (10, 2), (10, 5), (10, 11)]
 
 
 @pytest.mark.parametrize("fold,expected", [("eth", 181), ("hotel", 1053), ("univ", 24334)])

@@ -10,18 +10,12 @@ from t2fpv_bench.api import Imputer
 from t2fpv_bench.batch import SceneBatch
 from t2fpv_bench.imputers import LinearImputer, SmoothImputer, holt_smooth
 from t2fpv_bench.interp import fill_linear
+from t2fpv_bench.testing import make_batch
 
 
 def _batch(rng: np.random.Generator, n: int = 50) -> SceneBatch:
-    xy = np.cumsum(rng.normal(size=(n, 8, 2)), axis=1).astype(np.float32)
-    valid = rng.random((n, 8)) < 0.6
-    valid[:, [0, 4, 7]] = valid[:, [0, 4, 7]] | (valid.sum(axis=1) < 3)[:, None]
-    is_ego = np.zeros(n, bool)
-    is_ego[::5] = True
-    valid[is_ego] = True
-    obs = np.where(valid[..., None], xy, np.nan).astype(np.float32)
-    heading = np.zeros((n, 8), np.float32)
-    return SceneBatch(obs, valid, heading, is_ego, np.arange(0, n + 1, 5, dtype=np.int64))
+    """Scenes of 5 agents (ego first) with 40 % of the detection points missing."""
+    return make_batch(n // 5, 5, 0.4, seed=int(rng.integers(2**31)))
 
 
 def _holt_loop(x: np.ndarray, alpha: float = 0.5, beta: float = 0.5) -> np.ndarray:
@@ -93,3 +87,21 @@ def test_smooth_imputer_order() -> None:
     assert imp.get_config() == {"alpha": 0.5, "beta": 0.5}
     with pytest.raises(ValueError):
         SmoothImputer(alpha=0.0)
+
+
+def test_smooth_imputer_uses_its_own_alpha_and_beta() -> None:
+    # Holt by hand, alpha = 0.3, beta = 0.8, x = 0, 2, 2, 6 (level_0 = x_0, trend_0 = 0):
+    # level_1 = 0.3*2 + 0.7*(0 + 0)          = 0.6      trend_1 = 0.8*0.6 + 0.2*0         = 0.48
+    # level_2 = 0.3*2 + 0.7*(0.6 + 0.48)     = 1.356    trend_2 = 0.8*0.756 + 0.2*0.48    = 0.7008
+    # level_3 = 0.3*6 + 0.7*(1.356 + 0.7008) = 3.23976
+    x = np.zeros((1, 4, 2))
+    x[0, :, 0] = [0.0, 2.0, 2.0, 6.0]
+    x[0, :, 1] = [1.0, 1.0, 1.0, 1.0]
+    imp = SmoothImputer(alpha=0.3, beta=0.8)
+    assert imp.get_config() == {"alpha": 0.3, "beta": 0.8}
+    out = imp.postprocess(x)
+    np.testing.assert_allclose(out[0, :, 0], [0.0, 0.6, 1.356, 3.23976], atol=1e-12)
+    np.testing.assert_allclose(out[0, :, 1], 1.0, atol=1e-12)  # a constant stays put
+    torch_out = imp.postprocess(torch.tensor(x))
+    np.testing.assert_allclose(torch_out.numpy()[0, :, 0], [0.0, 0.6, 1.356, 3.23976],
+                               atol=1e-12)

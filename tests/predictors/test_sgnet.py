@@ -12,7 +12,7 @@ from t2fpv_bench.batch import SceneBatch
 from t2fpv_bench.nn import count_parameters
 from t2fpv_bench.predictors.sgnet import SGNetPredictor, motion_features, stepwise_targets
 from t2fpv_bench.registry import load_plugin
-from t2fpv_bench.testing import check_predictor, filled_history, make_batch
+from t2fpv_bench.testing import filled_history, make_batch
 
 
 def _lin(i: int, o: int) -> int:
@@ -55,8 +55,7 @@ def test_parameter_count(layer_norm: bool, count: int) -> None:
 
 
 def test_registered_and_conforms() -> None:
-    assert load_plugin("predictor", "sgnet") is SGNetPredictor
-    check_predictor(SGNetPredictor)
+    assert load_plugin("predictor", "sgnet") is SGNetPredictor  # kit: test_builtins_conformance
 
 
 def test_motion_features_and_targets() -> None:

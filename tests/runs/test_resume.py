@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from t2fpv_bench.runner import RunConfig, run
+from t2fpv_bench.runs import RunConfig, run
 from t2fpv_bench.training.checkpoint import load_checkpoint
 from tests import support as S
 

@@ -14,7 +14,8 @@ from t2fpv_bench import cli
 from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.metrics import fold_average, history_error, min_ade_fde, summarize
 from t2fpv_bench.pipeline import impute_history, run_inference
-from t2fpv_bench.runner import RunConfig, RunError, run
+from t2fpv_bench.runs import RunConfig, RunError, run
+from t2fpv_bench.runs.plugins import config_hash
 from t2fpv_bench.training.checkpoint import load_checkpoint
 from t2fpv_bench.training.loop import TrainingFailed
 from t2fpv_bench.training.profiles import Profile
@@ -36,7 +37,7 @@ def test_record_holds_provenance_profile_and_fold_numbers(tiny_ds, tmp_path, mon
                folds=["eth", "hotel"])
     run_dir = tmp_path / "runs" / "linear-tinycorr-tiny-smoke-seed1"
     assert json.loads((run_dir / "result.json").read_text()) == json.loads(json.dumps(rec))
-    assert rec["schema_version"] == 1 and rec["status"] == "complete"
+    assert rec["schema_version"] == 2 and rec["status"] == "complete"
     assert rec["profile"]["name"] == "smoke" and rec["profile"]["epochs"] == 2
     assert rec["plugins"]["predictor"]["origin"] == f"{SUP}:TinyPredictor"
     assert rec["plugins"]["imputer"]["name"] == "linear"
@@ -47,7 +48,7 @@ def test_record_holds_provenance_profile_and_fold_numbers(tiny_ds, tmp_path, mon
     t = rec["training"]
     assert (t["optimizer"], t["weight_decay"], t["grad_clip_norm"], t["batch_scenes"]) == (
         "AdamW", 0.01, 10.0, 32)
-    assert t["lr"] == S.TinyPredictor.training.lr  # the plugin's declared reference lr
+    assert t["lr"] == S.TinyPredictor.training_spec.lr  # the plugin's declared reference lr
     assert rec["seed"] == 1 and rec["environment"]["threads"] == 1
     assert set(rec["code"]) == {"package_version", "git_commit", "git_dirty"}
     for fold in ("eth", "hotel"):
@@ -232,7 +233,10 @@ def test_e2e_mode_lets_predictor_gradient_reach_the_corrector(tiny_ds, tmp_path)
                     corrector=f"{SUP}:TinyCorrector", corrector_options={"mode": "faithful"})
     e2e = _run(tiny_ds, tmp_path / "e", f"{SUP}:TinyPredictor",
                corrector=f"{SUP}:TinyCorrector", corrector_options={"mode": "e2e"})
-    assert e2e["run"] == "linear-tinycorr_e2e-tiny-smoke-seed1"
+    # identity: name + hash of a non-default configuration; the default config keeps the name
+    assert faithful["run"] == "linear-tinycorr-tiny-smoke-seed1"
+    token = "tinycorr_" + config_hash(e2e["plugin_config"]["corrector"])
+    assert e2e["run"] == f"linear-{token}-tiny-smoke-seed1"
     ck_f = load_checkpoint(tmp_path / "f" / "checkpoints" / "eth.pt")
     ck_e = load_checkpoint(tmp_path / "e" / "checkpoints" / "eth.pt")
     off_f = ck_f["modules"]["corrector 'tinycorr'"]["offset"]
@@ -252,8 +256,8 @@ def test_bad_fold_and_bad_corrector_option_are_clear(tiny_ds, tmp_path):
 def test_default_dataset_key_follows_builder_parameters(raw_dir, monkeypatch) -> None:
     """A change of any builder parameter gives a new cache key, so a stale dataset is never
     reused."""
-    from t2fpv_bench import runner
     from t2fpv_bench.dataset import build
+    from t2fpv_bench.dataset import cache as runner
 
     before = runner.default_dataset_key(raw_dir)
     assert before == runner.default_dataset_key(raw_dir)

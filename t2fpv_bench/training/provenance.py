@@ -1,19 +1,12 @@
-"""Result records: provenance (code, environment) and atomic JSON files."""
+"""Provenance of a result: the code (version, git commit) and the environment it ran in."""
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import platform
 import subprocess
 from pathlib import Path
 from typing import Any
-
-from t2fpv_bench.atomic import write_bytes_atomic
-
-#: Version of the result-record layout (``result.json``).
-SCHEMA_VERSION = 1
 
 
 def code_version() -> dict[str, Any]:
@@ -43,8 +36,8 @@ def code_version() -> dict[str, Any]:
     return {"package_version": __version__, "git_commit": commit, "git_dirty": dirty}
 
 
-def environment(threads: int) -> dict[str, Any]:
-    """Python, torch and numpy versions, thread count, platform."""
+def environment(threads: int, device: str = "cpu") -> dict[str, Any]:
+    """Python, torch and numpy versions, thread count, device, platform."""
     import numpy
     import torch
 
@@ -55,39 +48,17 @@ def environment(threads: int) -> dict[str, Any]:
         "numpy": numpy.__version__,
         "threads": int(threads),
         "deterministic_algorithms": bool(torch.are_deterministic_algorithms_enabled()),
-        "device": "cpu",
+        "device": device,
+        "device_name": _device_name(device),
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
     }
 
 
-def jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays and non-finite floats into strict JSON values."""
-    import numpy as np
+def _device_name(device: str) -> str:
+    import torch
 
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def write_json_atomic(obj: Any, path: Path) -> None:
-    """Write ``obj`` as indented JSON to a temporary sibling, then rename it into place."""
-    text = json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
-    write_bytes_atomic(path, text.encode("utf-8"))
-
-
-def read_json(path: Path) -> Any:
-    """Read a JSON file."""
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+    if device == "cuda" and torch.cuda.is_available():
+        return torch.cuda.get_device_name(0)
+    return platform.processor() or platform.machine()

@@ -1,0 +1,126 @@
+"""One fold of a run: train (or resume) its stages, score the best epoch on the test split."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from t2fpv_bench.api import plugin_label
+from t2fpv_bench.arrays import is_torch_module, to_numpy
+from t2fpv_bench.constants import OBS_LEN, K
+from t2fpv_bench.raw import cache_root, sha256_file
+from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
+from t2fpv_bench.runs.record import FoldRecord
+from t2fpv_bench.runs.stages import (
+    check_predictions,
+    guarded,
+    train_imputer,
+    train_predictor,
+)
+from t2fpv_bench.training.checkpoint import seed_everything
+from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
+from t2fpv_bench.training.profiles import Profile
+
+
+class FoldRunner:
+    """State shared by the folds of one run."""
+
+    def __init__(self, plugins: PluginSet, ds: Any, profile: Profile, settings: StageSettings,
+                 seed: int, run_dir: Path, fingerprint: str, progress: bool,
+                 device: str = "cpu") -> None:
+        self.plugins = plugins
+        self.ds = ds
+        self.profile = profile
+        self.settings = settings
+        self.seed = int(seed)
+        self.run_dir = run_dir
+        self.fingerprint = fingerprint
+        self.progress = progress
+        self.device = device
+
+    def run_fold(self, fold: str) -> tuple[FoldRecord, dict[str, Any]]:
+        """Train (or resume) and test one fold; return its record and the ``folds/<fold>.json``
+        dict (the record plus the run's fingerprint)."""
+        from t2fpv_bench import metrics
+        from t2fpv_bench.pipeline import impute_history, run_inference
+        from t2fpv_bench.predictions import read_predictions, score_split, write_predictions
+
+        seed_everything(self.seed)
+        imputer = self._to_device(self.plugins.make("imputer"))
+        imputer_stage = None
+        if trainable(imputer):
+            imputer_stage = train_imputer(self.ds, fold, self.profile, self.seed, imputer,
+                                          cache_root(), self.progress, self.device)
+        if is_torch_module(imputer):
+            imputer.eval()
+
+        seed_everything(self.seed)  # same start whether or not the imputer came from cache
+        corrector = self._to_device(self.plugins.make("corrector"))
+        predictor = self._to_device(self.plugins.make("predictor"))
+
+        stage: dict[str, Any] = {"trained": False}
+        if trainable(corrector) or trainable(predictor):
+            result = train_predictor(
+                self.ds, fold, self.profile, self.seed, self.settings, imputer, corrector,
+                predictor, self.run_dir / "checkpoints" / f"{fold}.pt", self.fingerprint,
+                self.progress, self.device)
+            for module in (corrector, predictor):
+                if trainable(module):
+                    module.load_state_dict(result.best_state[plugin_label(module)])
+            stage = {"trained": True, "best_epoch": result.best_epoch,
+                     "best_val_min_ade": result.best_score, "epochs": result.epoch_log,
+                     "train_time_s": result.train_time_s}
+
+        t0 = time.perf_counter()
+        test = self.ds.split(fold, "test")
+        batch = test.scene_batch()
+        arrays = test.arrays
+        pred_rel = Path("predictions") / f"{fold}.npz"
+        try:
+            hist_after = np.empty((batch.num_agents, OBS_LEN, 2))
+            pred = guarded(lambda: run_inference(batch, imputer, predictor, corrector, k=K,
+                                                 seed=self.seed, progress=self.progress,
+                                                 history_out=hist_after),
+                           plugin_label(predictor))
+            pred = check_predictions(pred, batch.num_agents, predictor)
+            hist_before = hist_after if corrector is None else guarded(
+                lambda: impute_history(batch, imputer), plugin_label(imputer))
+        except PluginFailure as exc:
+            raise TrainingFailed(f"{exc} (fold {fold}, test)") from None
+        meta = {"dataset_hash": self.ds.content_hash, "fold": fold, "split": "test",
+                "run": self.run_dir.name, "seed": self.seed, "profile": self.profile.name,
+                "plugins": {k: describe(type(v)) for k, v in
+                            (("imputer", imputer), ("corrector", corrector),
+                             ("predictor", predictor)) if v is not None}}
+        write_predictions(self.run_dir / pred_rel, test.agent_keys(), pred, metadata=meta)
+        # score exactly what is stored, the way `t2fpv-bench evaluate` scores it
+        summary = score_split(read_predictions(self.run_dir / pred_rel), None, test,
+                              where=str(self.run_dir / pred_rel))
+        record = FoldRecord(
+            fold=fold,
+            test=summary,
+            history_error={
+                "imputed": metrics.history_error(to_numpy(hist_before), arrays["gt_hist"],
+                                                 arrays["valid"]),
+                "final": metrics.history_error(to_numpy(hist_after), arrays["gt_hist"],
+                                               arrays["valid"]),
+            },
+            num_agents=int(batch.num_agents),
+            num_scenes=int(batch.num_scenes),
+            best_epoch=stage.get("best_epoch"),
+            training=stage,
+            imputer_stage=imputer_stage,
+            train_time_s=float(stage.get("train_time_s", 0.0)),
+            test_time_s=time.perf_counter() - t0,
+            predictions=pred_rel.as_posix(),
+            predictions_sha256=sha256_file(self.run_dir / pred_rel),
+        )
+        return record, {"fingerprint": self.fingerprint, **record.to_dict()}
+
+    def _to_device(self, obj: Any) -> Any:
+        if obj is not None and is_torch_module(obj) and self.device != "cpu":
+            obj.to(self.device)
+        return obj

@@ -1,0 +1,170 @@
+"""Imputers compared without a predictor: the history error of imputer [+ corrector] per fold.
+
+For every fold, a trainable imputer is trained (or taken from the cache) exactly as in a run's
+imputer stage; a trainable corrector is trained on its own loss alone (CoFE "trained
+separately", with no predictor), selected by validation history error.  Then the complete test
+split is imputed [and corrected] and scored against the GT history over the detection rows
+(the ego's history is perfect): all points, missing points, and the missing points before the
+first, between, and after the last detection.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from t2fpv_bench.api import plugin_label
+from t2fpv_bench.arrays import is_torch_module, to_numpy
+from t2fpv_bench.metrics import fold_average, history_error
+from t2fpv_bench.raw import FOLDS, cache_root
+from t2fpv_bench.runs.config import RunError
+from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
+from t2fpv_bench.runs.stages import guarded, train_imputer, validation_batch
+from t2fpv_bench.tables import Table
+from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
+from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed, train_stage
+from t2fpv_bench.training.profiles import Profile, get_profile
+
+#: The history-error columns, in table order.
+COLUMNS = ("all", "missing", "before_first", "between", "after_last")
+
+
+def evaluate_imputation(
+    ds: Any,
+    imputer: str,
+    corrector: str | None = None,
+    imputer_options: dict[str, Any] | None = None,
+    corrector_options: dict[str, Any] | None = None,
+    folds: list[str] | None = None,
+    profile: str | Profile = "paper",
+    seed: int = 1,
+    threads: int = 1,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """History error of ``imputer`` [+ ``corrector``] on the test split of every fold."""
+    prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    folds = list(dict.fromkeys(folds or FOLDS))
+    bad = [f for f in folds if f not in FOLDS]
+    if bad:
+        raise RunError(f"unknown fold {', '.join(bad)}: expected some of {', '.join(FOLDS)}")
+    configure_torch(threads)
+    plugins = PluginSet.from_names({"imputer": imputer, "corrector": corrector},
+                                   {"imputer": imputer_options or {},
+                                    "corrector": corrector_options or {}})
+    per_fold: dict[str, Any] = {}
+    for fold in folds:
+        t0 = time.perf_counter()
+        seed_everything(seed)
+        imp = plugins.make("imputer")
+        imp_stage = None
+        if trainable(imp):
+            imp_stage = train_imputer(ds, fold, prof, seed, imp, cache_root(), progress)
+        if is_torch_module(imp):
+            imp.eval()
+        corr = plugins.make("corrector")
+        corr_stage = None
+        if corr is not None and trainable(corr):
+            corr_stage = _train_corrector(ds, fold, prof, seed, imp, corr, progress)
+        imputed, final, n_det = _test_errors(ds, fold, imp, corr)
+        per_fold[fold] = {
+            "fold": fold, "num_det_rows": n_det, "imputed": imputed, "final": final,
+            "imputer_stage": _stage_summary(imp_stage),
+            "corrector_stage": _stage_summary(corr_stage),
+            "time_s": time.perf_counter() - t0,
+        }
+    return {
+        "dataset": {"content_hash": ds.content_hash, "source": ds.source},
+        "plugins": {"imputer": describe(plugins.classes["imputer"]),
+                    "corrector": describe(plugins.classes["corrector"])},
+        "plugin_options": plugins.options,
+        "profile": prof.name, "seed": int(seed),
+        "folds": per_fold,
+        "average": {"final": fold_average({f: r["final"] for f, r in per_fold.items()}),
+                    "imputed": fold_average({f: r["imputed"] for f, r in per_fold.items()}),
+                    "folds": list(per_fold), "all_folds": len(per_fold) == len(FOLDS)},
+    }
+
+
+def _test_errors(ds: Any, fold: str, imp: Any, corr: Any) -> tuple[dict, dict, int]:
+    """History error of the imputed and of the final history over the test detection rows."""
+    from t2fpv_bench.pipeline import impute_history
+
+    test = ds.split(fold, "test")
+    arrays = test.arrays
+    det = ~np.asarray(arrays["is_ego"])
+    try:
+        imputed = guarded(lambda: impute_history(test, imp), plugin_label(imp))
+        final = imputed if corr is None else guarded(
+            lambda: impute_history(test, imp, corr), plugin_label(corr))
+    except PluginFailure as exc:
+        raise TrainingFailed(f"{exc} (fold {fold}, test)") from None
+
+    def score(hist: np.ndarray) -> dict[str, Any]:
+        return history_error(to_numpy(hist)[det], arrays["gt_hist"][det], arrays["valid"][det])
+
+    return score(imputed), score(final), int(det.sum())
+
+
+def _stage_summary(stage: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A stage summary with its learning curve (validation score per epoch)."""
+    if stage is None:
+        return None
+    return {**{k: v for k, v in stage.items() if k != "epochs"},
+            "val_curve": [e["val_score"] for e in stage.get("epochs", [])]}
+
+
+def _train_corrector(ds: Any, fold: str, profile: Profile, seed: int, imputer: Any,
+                     corrector: torch.nn.Module, progress: bool) -> dict[str, Any]:
+    """Train ``corrector`` on its own loss over the imputer's histories; select the epoch by
+    validation history error (all points)."""
+    from t2fpv_bench.batch import scene_rows
+    from t2fpv_bench.pipeline import impute_history
+
+    label = plugin_label(corrector)
+    settings = StageSettings.from_spec(type(corrector).training_spec, profile.epochs,
+                                       profile.max_train_batches)
+    tb = ds.split(fold, "train").training_batch()
+    base = torch.as_tensor(np.asarray(
+        guarded(lambda: impute_history(tb.inference(), imputer, postprocess=False),
+                plugin_label(imputer)), dtype=np.float32))
+    tb_t, start = tb.to_torch(), np.asarray(tb.scene_start)
+    val = validation_batch(ds, fold, profile, seed)
+
+    def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
+        hist = base[torch.as_tensor(scene_rows(start, scenes)[0])]
+        out = guarded(lambda: corrector.loss(tb_t.select_scenes(scenes), hist), label)
+        return {label: out[0]}
+
+    def validate() -> float:
+        hist = guarded(lambda: impute_history(val.inference(), imputer, corrector), label)
+        return float(history_error(to_numpy(hist), val.gt_hist, val.valid)["all"])
+
+    checkpoint = Path(cache_root()) / "impute-correctors" / f"{ds.content_hash[:16]}-{fold}.pt"
+    if checkpoint.exists():
+        checkpoint.unlink()  # a stand-alone corrector stage is cheap to redo; never stale
+    result = train_stage({label: corrector}, tb.num_scenes, step, validate, settings, seed,
+                         checkpoint, "impute", f"fold {fold} corrector", progress)
+    corrector.load_state_dict(result.best_state[label])
+    corrector.eval()
+    return {"best_epoch": result.best_epoch, "best_val_history_error": result.best_score,
+            "epochs": result.epoch_log, "train_time_s": result.train_time_s,
+            "settings": settings.to_dict()}
+
+
+def imputation_table(result: dict[str, Any]) -> Table:
+    """Per-fold history error (m) of the final history over detection rows, and the average."""
+    table = Table(["fold", "det rows", *COLUMNS],
+                  title=f"history error (m) over detection rows, dataset "
+                  f"{result['dataset']['content_hash'][:12]} ({result['dataset']['source']})")
+    rows = list(result["folds"].items())
+    for fold, r in rows:
+        table.add(fold, r["num_det_rows"], *(r["final"][c] for c in COLUMNS))
+    avg = result["average"]["final"]
+    table.add("average", None, *(avg[c] for c in COLUMNS))
+    if not result["average"]["all_folds"]:
+        table.notes.append(f"(average over {', '.join(result['folds'])} only)")
+    return table

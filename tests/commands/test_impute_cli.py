@@ -1,0 +1,69 @@
+"""`t2fpv-bench impute`: the history error of imputers, trained ones included, per fold."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from t2fpv_bench import cli
+from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.imputers.linear import LinearImputer
+from t2fpv_bench.metrics import history_error
+from t2fpv_bench.pipeline import impute_history
+
+
+def _impute(capsys, *args: str) -> tuple[int, str]:
+    rc = cli.main(["impute", *args, "--no-progress"])
+    return rc, capsys.readouterr().out
+
+
+def test_linear_numbers_are_the_detection_rows_history_error(tiny_ds, capsys) -> None:
+    rc, out = _impute(capsys, "--imputer", "linear", "--dataset", str(tiny_ds), "--folds",
+                      "eth", "hotel", "--json")
+    assert rc == 0
+    result = json.loads(out)
+    sd = Dataset.open(tiny_ds).split("hotel", "test")
+    det = ~sd.arrays["is_ego"]
+    hist = impute_history(sd, LinearImputer())
+    expected = history_error(hist[det], sd.arrays["gt_hist"][det], sd.arrays["valid"][det])
+    got = result["folds"]["hotel"]["final"]
+    for key in ("all", "missing", "between"):
+        assert got[key] == pytest.approx(expected[key])
+    assert result["folds"]["hotel"]["num_det_rows"] == int(det.sum())
+    assert result["average"]["folds"] == ["eth", "hotel"]
+    rc, out = _impute(capsys, "--imputer", "linear", "--dataset", str(tiny_ds), "--folds", "eth",
+                      "--format", "csv")
+    assert out.splitlines()[0] == "fold,det rows,all,missing,before_first,between,after_last"
+
+
+def test_naomi_trains_per_fold_then_comes_from_the_cache(tiny_ds, capsys) -> None:
+    args = ("--imputer", "naomi", "--dataset", str(tiny_ds), "--folds", "zara1", "--profile",
+            "smoke", "--json")
+    rc, out = _impute(capsys, *args)
+    first = json.loads(out)
+    stage = first["folds"]["zara1"]["imputer_stage"]
+    assert rc == 0 and stage["cached"] is False and len(stage["val_curve"]) == 2
+    assert stage["dataset_hash"] == Dataset.open(tiny_ds).content_hash
+    rc, out = _impute(capsys, *args)
+    second = json.loads(out)
+    assert second["folds"]["zara1"]["imputer_stage"]["cached"] is True
+    assert second["folds"]["zara1"]["final"] == first["folds"]["zara1"]["final"]
+    assert np.isfinite(second["folds"]["zara1"]["final"]["missing"])
+
+
+def test_a_model_trained_on_another_dataset_is_refused(tiny_ds, capsys) -> None:
+    from t2fpv_bench.raw import cache_root
+    from t2fpv_bench.training.checkpoint import load_checkpoint, save_atomic
+
+    args = ("--imputer", "naomi", "--dataset", str(tiny_ds), "--folds", "eth", "--profile",
+            "smoke", "--json")
+    assert _impute(capsys, *args)[0] == 0
+    (model,) = cache_root().glob("imputers/*/model.pt")
+    ck = load_checkpoint(model)
+    save_atomic({**ck, "dataset_hash": "0" * 64}, model)
+    rc = cli.main(["impute", *args, "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert f"{model}: this model was trained on dataset {'0' * 64}" in err[0]

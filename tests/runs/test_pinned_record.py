@@ -1,0 +1,30 @@
+"""Pinned numbers of one smoke run (smooth + CoFE + SGNet on the tiny dataset), so that a
+refactoring that changes a result, even slightly, fails here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.runs import RunConfig, run
+
+#: Recorded with the code of commit c3e724a (before the `runs` package existed).
+TINY_HASH = "6f02936351841be6de25ce0fb4c24c891d8064f8f31297a7574a575da8f4ea38"
+PINNED = {  # fold: (min_ade, min_fde, final history error over all points)
+    "eth": (7.011703964905998, 13.062487745982779, 0.7824737187188189),
+    "hotel": (8.87179729570455, 16.25055567258623, 1.0576447945639422),
+}
+
+
+def test_smoke_record_numbers_are_pinned(tiny_ds: Path, tmp_path: Path) -> None:
+    assert Dataset.open(tiny_ds).content_hash == TINY_HASH
+    record = run(RunConfig(imputer="smooth", predictor="sgnet", corrector="cofe",
+                           profile="smoke", folds=("eth", "hotel"), dataset=tiny_ds,
+                           out=tmp_path / "run", progress=False, seed=1))
+    for fold, (ade, fde, hist) in PINNED.items():
+        r = record["folds"][fold]
+        assert r["test"]["min_ade"] == pytest.approx(ade, rel=1e-9, abs=1e-9)
+        assert r["test"]["min_fde"] == pytest.approx(fde, rel=1e-9, abs=1e-9)
+        assert r["history_error"]["final"]["all"] == pytest.approx(hist, rel=1e-9, abs=1e-9)

@@ -1,0 +1,45 @@
+"""The command line's own duties: a stdout closed by its reader ends any command quietly."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _closed_reader(*argv: str) -> tuple[int, str]:
+    """Run ``t2fpv-bench argv`` with a stdout pipe whose reader is gone before anything is
+    written (as ``| head`` after its first lines); return (exit code, stderr)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "t2fpv_bench", *argv], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()
+    err = proc.stderr.read()
+    proc.stderr.close()
+    return proc.wait(timeout=120), err
+
+
+@pytest.mark.parametrize("argv", [("plugins", "list", "--json"), ("plugins", "list"),
+                                  ("--help",), ("stats", "--help")])
+def test_closed_stdout_is_a_quiet_exit(argv) -> None:
+    rc, err = _closed_reader(*argv)
+    assert err == "" and rc == (0 if argv[-1] == "--help" else 141), (rc, err)
+
+
+def test_stats_json_into_a_closed_pipe(tiny_ds: Path) -> None:
+    rc, err = _closed_reader("stats", str(tiny_ds), "--json")
+    assert (rc, err) == (141, "")
+    rc, err = _closed_reader("stats", str(tiny_ds))
+    assert (rc, err) == (141, "")
+
+
+def test_open_stdout_is_untouched(tiny_ds: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-m", "t2fpv_bench", "stats", str(tiny_ds), "--json"],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stderr == "" and done.stdout.startswith("{")
