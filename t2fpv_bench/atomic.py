@@ -7,6 +7,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from t2fpv_bench.errors import OutputError, os_error_line
+
 
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
@@ -31,3 +33,54 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
+
+
+def check_writable_dir(directory: str | os.PathLike[str], what: str) -> Path:
+    """Make sure ``directory`` exists (creating it and its parents) and accepts new files,
+    before any expensive work; else raise :class:`OutputError` naming it and the reason."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write {what} into {directory}: "
+                          f"{os_error_line(exc)}") from None
+    _probe(directory, f"cannot write {what} into {directory}")
+    return directory
+
+
+def check_output_file(path: str | os.PathLike[str], what: str, force: bool = False) -> Path:
+    """Check, before any work, that ``path`` can be written as a new file: not a directory,
+    not an existing file unless ``force``, its directory creatable and writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{what} {path} is a directory; expected a file name")
+    if path.exists() and not force:
+        raise OutputError(f"{what} {path} already exists (pass --force to replace it)")
+    check_writable_dir(path.parent, what)
+    return path
+
+
+def check_output_dir(path: str | os.PathLike[str], what: str) -> Path:
+    """Check, before any work, that directory ``path`` can be created (or is one) and
+    written: not a file, no file above it, its nearest existing ancestor writable.  Creates
+    nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{what} {path} is a file; expected a directory")
+    for parent in path.parents:  # a file somewhere above: mkdir would fail later
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"cannot create {what} {path}: {parent} is a file")
+            break
+    existing = next((p for p in (path, *path.parents) if p.exists()), Path("."))
+    _probe(existing, f"cannot create {what} {path}")  # creates nothing but a probe file
+    return path
+
+
+def _probe(directory: Path, what: str) -> None:
+    try:
+        probe = directory / f".t2fpv-write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"{what}: {os_error_line(exc)}") from None

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from t2fpv_bench import __version__
-from t2fpv_bench.errors import BenchError
+from t2fpv_bench.errors import BenchError, os_error_line
 
 #: SIGPIPE's number on POSIX (the exit code on a closed stdout is 128 + this).
 SIGPIPE = 13
@@ -33,6 +33,7 @@ COMMAND_MODULES = (
     "evaluate",
     "impute",
     "run",
+    "grid",
 )
 
 
@@ -70,6 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BenchError as exc:
         print(f"t2fpv-bench: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:  # after BrokenPipeError, which is one too
+        print(f"t2fpv-bench: error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("t2fpv-bench: interrupted", file=sys.stderr)
         return 130

@@ -23,3 +23,16 @@ class PluginError(BenchError):
 
 class SubmissionError(BenchError):
     """A predictions file does not match the dataset it is scored against."""
+
+
+class OutputError(BenchError):
+    """An output location cannot be created or written, or already holds something."""
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an OS error: the path(s) and the reason."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    reason = exc.strerror or type(exc).__name__
+    return f"{where}: {reason}" if where else f"{reason}: {exc}"

@@ -25,6 +25,7 @@ import numpy as np
 
 from t2fpv_bench import __version__
 from t2fpv_bench.arrays import is_torch_module_class
+from t2fpv_bench.atomic import check_output_file
 from t2fpv_bench.constants import PRED_LEN, K
 from t2fpv_bench.errors import PluginError, SubmissionError
 from t2fpv_bench.metrics import SLICES, fold_average
@@ -69,13 +70,16 @@ def predict(
     batch_scenes: int = 256,
     out: str | Path = "predictions.npz",
     progress: bool = False,
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Predict every agent of the folds' split and write ``out``; return a summary dict."""
+    """Predict every agent of the folds' split and write ``out`` (an existing file only with
+    ``force``; checked before any work); return a summary dict."""
     from t2fpv_bench.pipeline import run_inference
     from t2fpv_bench.predictions import KEY_FIELDS, write_predictions
 
     if batch_scenes < 1:
         raise PluginError(f"--batch-scenes must be >= 1, got {batch_scenes}")
+    check_output_file(out, "predictions file", force)
     folds = list(dict.fromkeys(folds)) if folds else list(FOLDS)
     imp, imp_info = instantiate("imputer", imputer)
     pred_obj, pred_info = instantiate("predictor", predictor)

@@ -234,7 +234,10 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
     """
     from tqdm import tqdm
 
+    from t2fpv_bench.atomic import check_output_dir
+
     root = Path(dest).expanduser() if dest is not None else fetched_raw_dir()
+    check_output_dir(root, "raw data directory")  # before any download
     base = base_url(url)
     table = {p: (s, b) for p, s, b in MANIFEST}
     wanted = list(files) if files is not None else [p for p, _, _ in MANIFEST]

@@ -35,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="sampling seed (0)")
     p.add_argument("--batch-scenes", type=int, default=256, help="scenes per chunk (256)")
     p.add_argument("--out", required=True, metavar="PRED.npz", help="predictions file to write")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
     summary = predict(
         Dataset.open(args.dataset), args.imputer, args.predictor, args.corrector, args.folds,
-        args.split, args.seed, args.batch_scenes, args.out, progress=True,
+        args.split, args.seed, args.batch_scenes, args.out, progress=True, force=args.force,
     )
     if args.json:
         print(json.dumps(summary, sort_keys=True, allow_nan=False))

@@ -171,7 +171,7 @@ def record_table(record: dict[str, Any] | RunRecord) -> Table:
         t = r["test"]
         table.add(fold, t["min_ade"], t["min_fde"], r["num_agents"],
                   "-" if r.get("best_epoch") is None else str(r["best_epoch"]),
-                  round(float(r["train_time_s"]), 1), round(float(r["test_time_s"]), 1))
+                  f"{float(r['train_time_s']):.1f}", f"{float(r['test_time_s']):.1f}")
     avg = rec.get("average")
     if avg:
         tag = "average" if avg.get("all_folds") else "avg*"

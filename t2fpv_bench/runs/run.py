@@ -11,14 +11,18 @@ import hashlib
 import json
 import re
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+from t2fpv_bench.arrays import is_torch_module_class
+from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.constants import K
 from t2fpv_bench.jsonio import read_json, write_json_atomic
 from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs.config import RunConfig, RunError
 from t2fpv_bench.runs.fold import FoldRunner
+from t2fpv_bench.runs.lock import run_lock
 from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_spec
 from t2fpv_bench.runs.record import SCHEMA_VERSION, FoldRecord, RunRecord, write_record
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
@@ -64,8 +68,6 @@ def run(config: RunConfig) -> dict[str, Any]:
     A plugin failure raises :class:`TrainingFailed` after the record of the finished folds has
     been written with ``status: "failed"``.
     """
-    from t2fpv_bench.dataset.cache import open_dataset
-
     profile = _profile(config)
     folds = list(dict.fromkeys(config.folds))
     bad = [f for f in folds if f not in FOLDS]
@@ -74,6 +76,19 @@ def run(config: RunConfig) -> dict[str, Any]:
                        f"{', '.join(FOLDS)}")
     configure_torch(config.threads)
     plugins = PluginSet.load(config)
+    name = _name(plugins, profile, config.seed)
+    run_dir = Path(config.out) if config.out is not None else Path("runs") / name
+    check_output_dir(run_dir, "run directory")  # before the dataset build and any training
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with run_lock(run_dir):
+        return _run_locked(config, profile, folds, plugins, name, run_dir)
+
+
+def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: PluginSet,
+                name: str, run_dir: Path) -> dict[str, Any]:
+    from t2fpv_bench.dataset.cache import open_dataset
+
+    t_start = time.perf_counter()
     ds = open_dataset(config.dataset, config.raw, config.workers, config.progress)
 
     seed_everything(config.seed)
@@ -97,9 +112,6 @@ def run(config: RunConfig) -> dict[str, Any]:
     identity = json.loads(json.dumps(identity, default=str))
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
-    name = _name(plugins, profile, config.seed)
-    run_dir = Path(config.out) if config.out is not None else Path("runs") / name
-    run_dir.mkdir(parents=True, exist_ok=True)
     ident_path = run_dir / "run.json"
     if ident_path.exists():
         old = read_json(ident_path)
@@ -130,6 +142,9 @@ def run(config: RunConfig) -> dict[str, Any]:
         if done is not None:
             results[fold] = done
     path = run_dir / "result.json"
+    todo = [f for f in folds if f not in results]
+    if todo and (config.progress or profile.name == "paper"):
+        record.estimate = _estimate(plugins, ds, profile, todo, settings, config)
     try:
         for fold in folds:
             if fold in results:
@@ -150,8 +165,32 @@ def run(config: RunConfig) -> dict[str, Any]:
         raise
     missing = [f for f in folds if f not in results]
     record.set_folds(results, "complete" if not missing else "failed")
+    if record.estimate is not None:
+        record.estimate["actual_s"] = time.perf_counter() - t_start
     write_record(record, path)
     return record.to_dict()
+
+
+def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
+              settings: StageSettings, config: RunConfig) -> dict[str, Any]:
+    """The run's estimated time, printed (with a hint when it is long) when progress is on."""
+    from t2fpv_bench.runs.estimate import estimate_run, format_duration
+
+    imp = plugins.classes["imputer"]
+    imp_settings = None
+    if imp is not None and is_torch_module_class(imp):
+        imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
+                                               profile.max_train_batches)
+    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, config.device)
+    if config.progress:
+        device = f"{config.device}, {config.threads} thread{'s' if config.threads > 1 else ''}"
+        print(f"estimated time: {format_duration(est['estimated_s'])} for "
+              f"{_plural(len(folds), 'fold')} on this machine ({device}; a training step "
+              f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
+        if profile.name == "paper" and est["estimated_s"] > 3600:
+            print("  the paper profile is the full reference budget; --profile quick gives "
+                  "comparable numbers in a fraction of the time", file=sys.stderr)
+    return est
 
 
 def _plural(n: int, word: str) -> str:

@@ -11,9 +11,12 @@
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -140,10 +143,8 @@ def check_trained_on(model_file: Path, checkpoint: dict[str, Any], content_hash:
 def train_imputer(ds: Any, fold: str, profile: Profile, seed: int, imputer: torch.nn.Module,
                   cache: Path, progress: bool, device: str = "cpu") -> dict[str, Any]:
     """Train a trainable imputer on ``fold`` (or load it from the cache); return its stage
-    summary (cache key, whether it was cached, best epoch, epoch log, settings)."""
-    from t2fpv_bench import metrics
-    from t2fpv_bench.pipeline import impute_history
-
+    summary (cache key, whether it was cached, best epoch, epoch log, settings).  Concurrent
+    callers with the same key train it once: the others wait and load the cached model."""
     cls = type(imputer)
     settings = StageSettings.from_spec(cls.training_spec, profile.imputer_epochs,
                                        profile.max_train_batches)
@@ -155,6 +156,30 @@ def train_imputer(ds: Any, fold: str, profile: Profile, seed: int, imputer: torc
     identity = json.loads(json.dumps(identity, sort_keys=True, default=str))
     key = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
     folder = cache / "imputers" / key
+    with cache_lock(folder):  # a second trainer of the same key waits, then loads the model
+        return _train_imputer_locked(ds, fold, profile, seed, imputer, settings, folder, key,
+                                     progress, device)
+
+
+@contextmanager
+def cache_lock(folder: Path) -> Iterator[None]:
+    """Hold the exclusive lock of cache entry ``folder`` (created), waiting while another
+    process holds it; the operating system releases it when the holder dies."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _train_imputer_locked(ds: Any, fold: str, profile: Profile, seed: int,
+                          imputer: torch.nn.Module, settings: StageSettings, folder: Path,
+                          key: str, progress: bool, device: str) -> dict[str, Any]:
+    from t2fpv_bench import metrics
+    from t2fpv_bench.pipeline import impute_history
+
     final = folder / "model.pt"
     label = plugin_label(imputer)
     if final.exists():

@@ -1,0 +1,51 @@
+"""`t2fpv-bench leaderboard`: rank the entries of submissions/ and write results/.
+
+Writes leaderboard.html (self-contained), leaderboard.md, leaderboard.csv, leaderboard.json and
+table3.tex (the paper's Table III layout, ours beside the paper's) into --out, all at once (a
+temporary directory renamed into place).  Entries are ranked by average minADE only against
+entries on the same dataset, profile and folds; the others form groups of their own, and the
+page says why.  Every entry is validated against its schema first; one bad entry stops the run,
+naming the file and field.  The ranking is also printed (--format, --json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from t2fpv_bench.tables import FORMATS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Register ``leaderboard``."""
+    p = sub.add_parser("leaderboard", help="rank submissions/ and write results/ (HTML, "
+                       "Markdown, CSV, LaTeX)", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("submissions", nargs="?", default="submissions", metavar="DIR",
+                   help="entries directory (submissions)")
+    p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
+    p.add_argument("--json", action="store_true", help="print the leaderboard as JSON")
+    p.add_argument("--format", choices=FORMATS, default="text",
+                   help="table format of the printed ranking: text (default), md, csv, tex, "
+                   "json")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handle ``leaderboard``."""
+    from t2fpv_bench.reports.leaderboard import leaderboard_data, ranking_table, write_leaderboard
+    from t2fpv_bench.reports.submissions import load_entries
+
+    groups = write_leaderboard(load_entries(args.submissions), args.out,
+                               source=args.submissions)
+    if args.json:
+        print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
+        return 0
+    parts = []
+    for i, g in enumerate(groups, start=1):
+        table = ranking_table(g, wide=args.format in ("csv", "json"))
+        if g.differs:
+            table.notes.append(f"group {i}, not ranked with group 1: " + "; ".join(g.differs))
+        parts.append(table.render(args.format))
+    print("\n\n".join(parts) if parts else "no entries")
+    return 0

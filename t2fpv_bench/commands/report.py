@@ -1,0 +1,56 @@
+"""`t2fpv-bench report`: one self-contained HTML report of runs (or a grid's directory).
+
+RUN_DIR is a run directory (holding result.json) or a directory of run directories.  Runs of one
+method over several seeds are pooled (mean ± std).  With --dataset (the dataset the runs were
+scored on) the report adds what needs per-agent errors, read back from the runs' predictions
+files: the miss rate at 2 m, the CoFE effect as a paired difference with a bootstrap 95 %
+interval, trajectory figures of test scenes (--scene FOLD:INDEX, repeatable; default: one chosen
+scene) and the dataset card.  The page loads nothing from the network and runs no script.
+The summary table is printed too (--format, --json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from t2fpv_bench.tables import FORMATS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Register ``report``."""
+    p = sub.add_parser("report", help="write a self-contained HTML report of runs",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories or grid "
+                   "directories")
+    p.add_argument("--dataset", metavar="DIR", help="the dataset the runs were scored on")
+    p.add_argument("--scene", action="append", metavar="FOLD:INDEX",
+                   help="test scene to draw (repeatable), e.g. univ:120")
+    p.add_argument("--title", help="page title")
+    p.add_argument("--out", default="report.html", metavar="FILE",
+                   help="output file (report.html)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--format", choices=FORMATS, default="text",
+                   help="table format of the printed summary: text (default), md, csv, tex, "
+                   "json")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handle ``report``."""
+    from t2fpv_bench.atomic import check_output_file
+    from t2fpv_bench.reports.report import write_report
+
+    check_output_file(args.out, "report", force=True)
+    dataset = None
+    if args.dataset:
+        from t2fpv_bench.dataset import Dataset
+
+        dataset = Dataset.open(args.dataset)
+    ctx = write_report(args.runs, args.out, dataset, args.scene, args.title)
+    if args.json:
+        print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
+                          "cofe_effect": ctx["cofe_data"]}, sort_keys=True, allow_nan=False))
+    else:
+        print(ctx["summary"].render(args.format))
+    return 0

@@ -1,0 +1,54 @@
+"""Experiment grids: every (imputer, predictor, CoFE setting, seed) cell as a benchmark run,
+each (cell, fold) an independent task, on a local process pool or a Ray cluster.
+
+* :mod:`~t2fpv_bench.grid.plan`: :class:`GridSpec`, the cells and their tasks;
+* :mod:`~t2fpv_bench.grid.tasks`: running one task in a worker;
+* :mod:`~t2fpv_bench.grid.executors`: the local pool and Ray;
+* :mod:`~t2fpv_bench.grid.schedule`: running the tasks in dependency order;
+* :mod:`~t2fpv_bench.grid.progress`: the status line;
+* :mod:`~t2fpv_bench.grid.summary`: every cell's fold-average minADE / minFDE.
+
+The shared work is done once: the dataset is opened (or built) before any task, and a trainable
+imputer is trained once per fold and seed before the cells that use it.  A grid run again skips
+every finished fold, so an interrupted grid resumes; the numbers are those ``t2fpv-bench run``
+gives for the same cell, whichever executor computed them.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, TextIO
+
+from t2fpv_bench.grid.plan import GridError, GridSpec, check_names, plan_grid
+
+__all__ = ["GridError", "GridSpec", "run_grid_spec"]
+
+
+def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = None,
+                  address: str | None = None, gpus_per_task: float | None = None,
+                  progress: bool = True, stream: TextIO | None = None) -> dict[str, Any]:
+    """Plan and run the grid ``spec``; return its summary (see
+    :func:`~t2fpv_bench.grid.summary.summarize`: ``failures`` lists the failed tasks)."""
+    from t2fpv_bench.dataset.cache import open_dataset
+    from t2fpv_bench.grid.executors import make_executor
+    from t2fpv_bench.grid.progress import GridProgress
+    from t2fpv_bench.grid.schedule import run_grid
+    from t2fpv_bench.grid.summary import summarize
+    from t2fpv_bench.raw import cache_root
+
+    trains = check_names(spec)  # a bad name fails here, before any work
+    ds = open_dataset(spec.dataset, spec.raw, workers=jobs or 1, progress=progress)
+    cache = str(cache_root().resolve())
+    plan = plan_grid(spec, ds.root.resolve(), trains, cache)
+    total = len(plan.imputer_tasks) + len(plan.fold_tasks) + len(plan.cells)
+    stream = stream if stream is not None else sys.stderr
+    if progress:
+        print(f"grid: {len(plan.cells)} cells x {len(spec.folds)} folds on dataset "
+              f"{ds.content_hash[:12]}: {len(plan.fold_tasks)} fold tasks to run, "
+              f"{len(plan.skipped)} finished, {len(plan.imputer_tasks)} imputer stages",
+              file=stream)
+    pool = make_executor(executor, jobs, spec.threads, spec.device, address, gpus_per_task)
+    display = GridProgress([c.name for c in plan.cells], total, stream, progress)
+    outcome = run_grid(plan, pool, display, cache)
+    pool.close()
+    return summarize(plan, outcome)

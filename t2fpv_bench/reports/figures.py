@@ -1,0 +1,150 @@
+"""Figures as inline SVG text (matplotlib, Agg backend, deterministic output).
+
+* :func:`ade_per_fold` — grouped bars: minADE per fold per method, with the spread over seeds;
+* :func:`scene_figure` — the paper's Figure 3 style: one panel per method for one test scene,
+  showing the raw detections, the imputed and corrected histories (when known), the
+  ground-truth history and future, and the K predicted futures.
+
+Labels are plain text: a ``$`` is escaped so that matplotlib never reads a name as mathtext,
+and matplotlib escapes what it writes into the SVG.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Colours of the methods (bars) and of the agents (trajectories).
+PALETTE = ("#1f5fa8", "#d9822b", "#2e8b57", "#a8321f", "#6a4c93", "#00838f", "#8d6e63",
+           "#c2185b", "#558b2f", "#5d6d7e")
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    matplotlib.rcParams.update({"svg.hashsalt": "t2fpv-bench", "svg.fonttype": "path",
+                                "font.size": 9, "axes.spines.top": False,
+                                "axes.spines.right": False, "text.usetex": False})
+    return plt
+
+
+def plain(text: str) -> str:
+    """``text`` safe as a matplotlib label (no mathtext)."""
+    return str(text).replace("$", r"\$")
+
+
+def to_svg(fig: Any) -> str:
+    """The figure as an ``<svg>`` element (no XML prolog), then closed."""
+    plt = _plt()
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None}, bbox_inches="tight")
+    plt.close(fig)
+    text = buf.getvalue()
+    return text[text.index("<svg"):]
+
+
+def ade_per_fold(methods: Sequence[tuple[str, dict[str, tuple[float, float | None]]]],
+                 folds: Sequence[str], title: str = "minADE per fold") -> str:
+    """Grouped bar chart: for every fold, one bar per method (``(label, {fold: (mean,
+    std or None)})``), error bars where a std is known."""
+    plt = _plt()
+    n = max(len(methods), 1)
+    width = 0.8 / n
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(folds) + 0.25 * n * len(folds)), 3.4))
+    x = np.arange(len(folds))
+    for i, (label, values) in enumerate(methods):
+        means = [values.get(f, (np.nan, None))[0] for f in folds]
+        stds = [values.get(f, (np.nan, None))[1] for f in folds]
+        errs = [s or 0.0 for s in stds] if any(s is not None for s in stds) else None
+        ax.bar(x - 0.4 + width * (i + 0.5), means, width * 0.92, yerr=errs, capsize=2,
+               color=PALETTE[i % len(PALETTE)], label=plain(label))
+    ax.set_xticks(x, [plain(f) for f in folds])
+    ax.set_ylabel("minADE (m)")
+    ax.set_title(plain(title))
+    ax.grid(axis="y", color="#e3e6ea", linewidth=0.6)
+    ax.set_axisbelow(True)
+    ax.legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    return to_svg(fig)
+
+
+@dataclass(frozen=True)
+class ScenePanel:
+    """One method's view of a scene: arrays over the scene's rows [R] (ego first).
+
+    ``obs`` [R, 8, 2] with NaN where the tracker gave no point; ``imputed`` and ``corrected``
+    [R, 8, 2] or None when the run did not record them; ``gt_hist`` [R, 8, 2], ``gt_fut``
+    [R, 12, 2]; ``pred`` [R, K, 12, 2]; ``ade`` [R] the per-agent minADE."""
+
+    label: str
+    obs: np.ndarray
+    imputed: np.ndarray | None
+    corrected: np.ndarray | None
+    gt_hist: np.ndarray
+    gt_fut: np.ndarray
+    pred: np.ndarray
+    ade: np.ndarray
+
+
+def scene_figure(panels: Sequence[ScenePanel], title: str) -> str:
+    """One panel per method, the same axes limits in all of them."""
+    plt = _plt()
+    n = len(panels)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False)
+    (x0, x1), (y0, y1) = _limits(panels)
+    for ax, p in zip(axes[0], panels, strict=True):
+        for r in range(p.gt_hist.shape[0]):
+            c = PALETTE[r % len(PALETTE)]
+            for k in range(p.pred.shape[1]):
+                ax.plot(*_anchored(p, r, p.pred[r, k]).T, color=c, alpha=0.3, linewidth=0.7)
+            ax.plot(*p.gt_hist[r].T, color="#222", linewidth=1.4)
+            ax.plot(*np.concatenate([p.gt_hist[r, -1:], p.gt_fut[r]]).T, color="#222",
+                    linewidth=1.4, linestyle=(0, (3, 2)))
+            if p.imputed is not None:
+                ax.plot(*p.imputed[r].T, color=c, linewidth=1.2, linestyle=(0, (1, 1.5)))
+            if p.corrected is not None:
+                ax.plot(*p.corrected[r].T, color=c, linewidth=1.6)
+            ax.scatter(*p.obs[r].T, s=14, color=c, marker="x" if r else "o", zorder=3,
+                       linewidths=1.0)
+        ax.set_title(plain(f"{p.label}\nscene minADE {np.mean(p.ade):.2f} m"), fontsize=8)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(color="#eceff2", linewidth=0.5)
+        ax.set_xlabel("x (m)")
+    axes[0][0].set_ylabel("y (m)")
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="#222", lw=1.4, label="GT history"),
+               Line2D([], [], color="#222", lw=1.4, ls=(0, (3, 2)), label="GT future"),
+               Line2D([], [], color="#777", marker="x", lw=0, label="raw detections (o: ego)"),
+               Line2D([], [], color="#777", lw=1.2, ls=(0, (1, 1.5)), label="imputed history"),
+               Line2D([], [], color="#777", lw=1.6, label="corrected history"),
+               Line2D([], [], color="#777", lw=0.7, alpha=0.5, label="K predictions")]
+    fig.legend(handles=handles, loc="lower center", ncol=6, frameon=False, fontsize=7,
+               bbox_to_anchor=(0.5, -0.04))
+    fig.suptitle(plain(title), fontsize=9)
+    return to_svg(fig)
+
+
+def _limits(panels: Sequence[ScenePanel]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Square limits around every point of every panel (the same in all panels)."""
+    pts = np.concatenate([np.concatenate([p.gt_hist.reshape(-1, 2), p.gt_fut.reshape(-1, 2),
+                                          p.pred.reshape(-1, 2)]) for p in panels])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2 * 1.08, 1.0)
+    return (mid[0] - half, mid[0] + half), (mid[1] - half, mid[1] + half)
+
+
+def _anchored(p: ScenePanel, r: int, fut: np.ndarray) -> np.ndarray:
+    """A predicted future drawn from the history point it continues (the last point the
+    predictor saw: corrected, else imputed, else the GT history's last point)."""
+    last = next(h for h in (p.corrected, p.imputed, p.gt_hist) if h is not None)[r, -1:]
+    return np.concatenate([last, fut])

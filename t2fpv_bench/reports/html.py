@@ -1,0 +1,70 @@
+"""HTML output: the jinja2 environment (autoescape on for everything), tables as template data,
+and pages written atomically.
+
+Every value that reaches a page goes through jinja2's autoescape; the only markup inserted
+unescaped is the SVG that :mod:`t2fpv_bench.reports.figures` renders (matplotlib escapes the
+text it writes, and labels are passed to it as plain text).  Pages carry a Content Security
+Policy that allows no script, no network and no external resource at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from t2fpv_bench.atomic import write_bytes_atomic
+from t2fpv_bench.tables import Table
+
+#: The pages' Content Security Policy: inline styles and data: images only, nothing else.
+CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; base-uri 'none'; " \
+      "form-action 'none'"
+
+
+@lru_cache(maxsize=1)
+def environment() -> Any:
+    """The jinja2 environment over ``reports/templates`` (autoescape for every template,
+    undefined variables are errors)."""
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("t2fpv_bench.reports", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.globals["csp"] = CSP
+    return env
+
+
+@dataclass
+class HtmlTable:
+    """A :class:`~t2fpv_bench.tables.Table` with per-cell emphasis, ready for a template:
+    ``bold`` holds ``(row, column)`` indices; ``id`` is the element id of the table."""
+
+    table: Table
+    bold: set[tuple[int, int]] = field(default_factory=set)
+    id: str = ""
+
+    def context(self) -> dict[str, Any]:
+        """Title, columns, rows of ``{"text", "bold", "num"}`` cells and notes."""
+        t = self.table
+        align = t.align if t.align is not None else ["l"] + ["r"] * (len(t.columns) - 1)
+        rows = [[{"text": t.cell(v), "bold": (i, j) in self.bold, "num": align[j] == "r"}
+                 for j, v in enumerate(r)] for i, r in enumerate(t.rows)]
+        return {"id": self.id, "title": t.title, "columns": [str(c) for c in t.columns],
+                "num": [a == "r" for a in align], "rows": rows, "notes": list(t.notes)}
+
+
+def render(template: str, **context: Any) -> str:
+    """Render ``template`` (a file of ``reports/templates``) with ``context``."""
+    return environment().get_template(template).render(**context)
+
+
+def write_page(path: str | Path, html: str) -> Path:
+    """Write ``html`` to ``path`` atomically (UTF-8)."""
+    path = Path(path)
+    write_bytes_atomic(path, html.encode("utf-8"))
+    return path

@@ -1,0 +1,128 @@
+"""How long a run will take, from a few timed training steps and inference chunks.
+
+Before the first fold trains, one training step of the corrector + predictor stage (and of a
+trainable imputer's stage) is timed on a real batch of the first fold, on copies of the
+plugins (the run itself is unaffected: every fold reseeds and builds its plugins anew), and
+so is inference of a chunk of validation scenes.  The estimate scales those times by the
+profile's epochs, batches, validation and test scenes of every fold.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from t2fpv_bench.api import plugin_label
+from t2fpv_bench.constants import K
+from t2fpv_bench.runs.plugins import PluginSet, trainable
+from t2fpv_bench.training.loop import StageSettings
+from t2fpv_bench.training.profiles import Profile
+
+#: Timed repetitions of a training step and scenes of the timed inference chunk.
+STEPS, INFER_SCENES = 3, 64
+
+
+def _time(fn: Any, repeat: int) -> float:
+    fn()  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        fn()
+    return (time.perf_counter() - t0) / repeat
+
+
+def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
+    params = [p for m in modules for p in m.parameters() if p.requires_grad]
+    if not params:
+        return 0.0
+    opt = torch.optim.AdamW(params, lr=1e-9)
+
+    def step() -> None:
+        opt.zero_grad(set_to_none=True)
+        loss_fn().backward()
+        opt.step()
+
+    return _time(step, STEPS)
+
+
+def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
+                 settings: StageSettings, imputer_settings: StageSettings | None,
+                 device: str = "cpu") -> dict[str, Any]:
+    """Estimated seconds of a run (and its parts) on this machine."""
+    from t2fpv_bench.pipeline import impute_history, run_inference
+
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        np_state = np.random.get_state()
+        imputer = plugins.make("imputer")
+        corrector = plugins.make("corrector")
+        predictor = plugins.make("predictor")
+        np.random.set_state(np_state)
+        train = ds.split(folds[0], "train")
+        tb = train.training_batch()
+        scenes = np.arange(min(32, tb.num_scenes))
+        batch = tb.to_torch().select_scenes(scenes)
+        imp_step = 0.0
+        if trainable(imputer):
+            imp = copy.deepcopy(imputer).train()
+            imp_step = _step_time([imp], lambda: imp.loss(batch))
+            imputer.eval()
+        hist = torch.as_tensor(impute_history(tb.inference().select_scenes(scenes), imputer),
+                               dtype=torch.float32)
+        stage = [m for m in (corrector, predictor) if trainable(m)]
+        for m in stage:
+            m.train()
+
+        def stage_loss() -> torch.Tensor:
+            total = torch.zeros(())
+            h = hist
+            if trainable(corrector):
+                loss, h = corrector.loss(batch, h)
+                total = total + loss
+            if trainable(predictor):
+                total = total + predictor.loss(batch, h)
+            return total
+
+        step = _step_time(stage, stage_loss) if stage else 0.0
+        val = ds.split(folds[0], "val").training_batch().inference()
+        chunk = val.select_scenes(np.arange(min(INFER_SCENES, val.num_scenes)))
+        infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
+                      1) / max(chunk.num_scenes, 1)
+
+    total = 0.0
+    per_fold = {}
+    for fold in folds:
+        n_train = ds.split(fold, "train").num_scenes
+        n_val = ds.split(fold, "val").num_scenes
+        n_test = ds.split(fold, "test").num_scenes
+        val_scenes = min(n_val, profile.max_val_scenes or n_val)
+        batches = math.ceil(n_train / settings.batch_scenes)
+        if settings.max_train_batches is not None:
+            batches = min(batches, settings.max_train_batches)
+        seconds = n_test * infer
+        if stage:
+            seconds += settings.epochs * (batches * step + val_scenes * infer)
+        if imputer_settings is not None and imp_step:
+            seconds += imputer_settings.epochs * (batches * imp_step + val_scenes * infer)
+        per_fold[fold] = seconds
+        total += seconds
+    return {"estimated_s": total, "per_fold_s": per_fold, "train_step_s": step,
+            "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
+            "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
+                                                 (("imputer", imputer),
+                                                  ("predictor", predictor))}}
+
+
+def format_duration(seconds: float) -> str:
+    """``2 h 05 min``, ``12 min``, ``40 s``."""
+    seconds = int(round(seconds))
+    if seconds >= 3600:
+        return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+    if seconds >= 60:
+        return f"{seconds // 60} min"
+    return f"{seconds} s"
+

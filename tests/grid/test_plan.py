@@ -1,0 +1,83 @@
+"""Planning a grid: cells named as `t2fpv-bench run` names them, one imputer stage per
+(trainable imputer, fold, seed), finished folds skipped, bad names refused before any work."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from t2fpv_bench.errors import PluginError
+from t2fpv_bench.grid.plan import GridError, GridSpec, check_names, fold_finished, plan_grid
+from t2fpv_bench.runs import RunConfig, default_run_dir, run
+
+TINY = "tests.support:TinyPredictor"
+
+
+def _spec(out: Path, **kw) -> GridSpec:
+    base = dict(imputers=["linear", "naomi"], predictors=[TINY], cofe="both", profile="smoke",
+                seeds=[1, 2], folds=["eth", "hotel"], out=out)
+    return GridSpec(**{**base, **kw})
+
+
+def test_cells_are_runs_named_by_the_library(tmp_path):
+    spec = _spec(tmp_path / "g")
+    plan = plan_grid(spec, tmp_path / "ds", {"linear": False, "naomi": True}, "cache")
+    assert len(plan.cells) == 2 * 2 * 2
+    for cell in plan.cells:
+        alone = RunConfig(imputer=cell.imputer, predictor=TINY,
+                          corrector="cofe" if cell.cofe else None, profile="smoke",
+                          seed=cell.seed)
+        assert cell.run_dir == tmp_path / "g" / default_run_dir(alone).name
+        assert cell.config.folds == ("eth", "hotel") and not cell.config.progress
+    assert {c.name for c in plan.cells} >= {"naomi-cofe-tiny-smoke-seed2",
+                                            "linear-none-tiny-smoke-seed1"}
+    assert len(plan.fold_tasks) == 8 * 2 and not plan.skipped
+
+
+def test_one_imputer_stage_per_fold_and_seed_of_a_trainable_imputer(tmp_path):
+    plan = plan_grid(_spec(tmp_path / "g"), tmp_path / "ds",
+                     {"linear": False, "naomi": True}, "cache")
+    stages = {(t.config.imputer, t.fold, t.config.seed) for t in plan.imputer_tasks}
+    assert stages == {("naomi", f, s) for f in ("eth", "hotel") for s in (1, 2)}
+    assert len(plan.imputer_tasks) == len(stages)
+    for task in plan.fold_tasks:
+        need = plan.needs.get(task.key)
+        if task.config.imputer == "naomi":  # both CoFE settings wait for the same stage
+            assert need == ("imputer", f"imputer naomi seed {task.config.seed}", task.fold)
+        else:
+            assert need is None
+
+
+def test_finished_fold_is_skipped_and_a_damaged_one_is_not(tiny_ds, tmp_path):
+    spec = _spec(tmp_path / "g", imputers=["linear"], cofe="off", seeds=[1])
+    plan = plan_grid(spec, tiny_ds, {"linear": False}, "cache")
+    cell = plan.cells[0]
+    run(RunConfig(**{**cell.config.__dict__, "folds": ("eth",)}))
+    assert fold_finished(cell.run_dir, "eth") and not fold_finished(cell.run_dir, "hotel")
+    plan = plan_grid(spec, tiny_ds, {"linear": False}, "cache")
+    assert plan.skipped == [(cell.name, "eth")]
+    assert [t.fold for t in plan.fold_tasks] == ["hotel"]
+    pred = cell.run_dir / "predictions" / "eth.npz"
+    pred.write_bytes(pred.read_bytes() + b"x")
+    assert not fold_finished(cell.run_dir, "eth")
+    assert len(plan_grid(spec, tiny_ds, {"linear": False}, "cache").fold_tasks) == 2
+
+
+def test_bad_predictor_name_gets_did_you_mean():
+    spec = GridSpec(imputers=["linear"], predictors=["vrnn", "avrnnn"])
+    with pytest.raises(PluginError, match="did you mean 'avrnn'"):
+        check_names(spec)
+
+
+def test_trainable_imputers_are_found():
+    spec = GridSpec(imputers=["linear", "naomi", "smooth"], predictors=["vrnn"])
+    assert check_names(spec) == {"linear": False, "naomi": True, "smooth": False}
+
+
+@pytest.mark.parametrize(("kw", "needle"), [
+    ({"cofe": "maybe"}, "--cofe"), ({"folds": ["mars"]}, "unknown fold mars"),
+    ({"seeds": []}, "at least one of --seeds")])
+def test_spec_errors(kw, needle):
+    with pytest.raises(GridError, match=needle):
+        GridSpec(**{"imputers": ["linear"], "predictors": ["vrnn"], **kw})
