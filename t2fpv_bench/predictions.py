@@ -36,6 +36,7 @@ from t2fpv_bench.batch import PRED_LEN
 from t2fpv_bench.dataset.npzio import NpzError, inspect_npz, read_npz, write_npz
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.metrics import min_ade_fde, missing_fraction, summarize
+from t2fpv_bench.tables import plural
 
 KEY_FIELDS = ("raw_file", "window_start", "ego_id", "agent_id")
 INT_FIELDS = KEY_FIELDS[1:]
@@ -222,12 +223,14 @@ def match_agents(
     dup_split = np.flatnonzero(n_split > 1)
     if dup_split.size:
         raise SubmissionError(
-            f"dataset split has {dup_split.size} duplicated agent ids, e.g. {example(dup_split)}"
+            f"dataset split has {plural(dup_split.size, 'duplicated agent id')}, "
+            f"e.g. {example(dup_split)}"
         )
     dup = np.flatnonzero(n_pred > 1)
     if dup.size:
         raise SubmissionError(
-            f"{where}: {dup.size} agent ids appear more than once, e.g. {example(dup)}"
+            f"{where}: {plural(dup.size, 'agent id appears', 'agent ids appear')} more than "
+            f"once, e.g. {example(dup)}"
         )
     unknown = np.flatnonzero((n_pred == 1) & (n_split == 0))
     if unknown.size:
@@ -238,8 +241,8 @@ def match_agents(
     missing = np.flatnonzero((n_split == 1) & (n_pred == 0))
     if missing.size:
         raise SubmissionError(
-            f"{where}: {missing.size} of {n} agents of the dataset split have no prediction, "
-            f"e.g. {example(missing)}"
+            f"{where}: {missing.size:,} of {plural(n, 'agent')} of the dataset split have no "
+            f"prediction, e.g. {example(missing)}"
         )
     rows = np.empty(m, dtype=np.int64)
     pred_sorted = ~is_split

@@ -105,7 +105,7 @@ def test_match_errors() -> None:
     _expect(other, split, r"1 predictions name no agent .*crowds_zara01")
     # duplicated id
     dup = {k: np.concatenate([v, v[3:4]]) for k, v in split.items()}
-    _expect(dup, split, r"1 agent ids appear more than once")
+    _expect(dup, split, r"1 agent id appears more than once")
 
 
 def _write_raw_npz(path: Path, **arrays: np.ndarray) -> Path:

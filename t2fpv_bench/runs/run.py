@@ -25,6 +25,7 @@ from t2fpv_bench.runs.fold import FoldRunner
 from t2fpv_bench.runs.lock import run_lock
 from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_spec
 from t2fpv_bench.runs.record import SCHEMA_VERSION, FoldRecord, RunRecord, write_record
+from t2fpv_bench.tables import plural
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
 from t2fpv_bench.training.loop import StageSettings, TrainingFailed
 from t2fpv_bench.training.profiles import Profile, get_profile
@@ -155,7 +156,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
                 r = results[fold]
                 print(f"fold {fold}: minADE {r.test['min_ade']:.4f} minFDE "
                       f"{r.test['min_fde']:.4f} (best epoch {r.best_epoch}, "
-                      f"{_plural(r.num_agents, 'test agent')})", file=sys.stderr)
+                      f"{plural(r.num_agents, 'test agent')})", file=sys.stderr)
             record.set_folds(results, "running")
             write_record(record, path)
     except TrainingFailed as exc:
@@ -185,16 +186,12 @@ def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
     if config.progress:
         device = f"{config.device}, {config.threads} thread{'s' if config.threads > 1 else ''}"
         print(f"estimated time: {format_duration(est['estimated_s'])} for "
-              f"{_plural(len(folds), 'fold')} on this machine ({device}; a training step "
+              f"{plural(len(folds), 'fold')} on this machine ({device}; a training step "
               f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
         if profile.name == "paper" and est["estimated_s"] > 3600:
             print("  the paper profile is the full reference budget; --profile quick gives "
                   "comparable numbers in a fraction of the time", file=sys.stderr)
     return est
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _finished_fold(run_dir: Path, fold: str, fingerprint: str) -> FoldRecord | None:

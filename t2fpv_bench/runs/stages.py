@@ -29,6 +29,7 @@ from t2fpv_bench.batch import TrainingBatch, scene_rows
 from t2fpv_bench.constants import K
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.runs.plugins import describe, trainable
+from t2fpv_bench.tables import plural
 from t2fpv_bench.training.checkpoint import CHECKPOINT_VERSION, load_checkpoint, save_atomic
 from t2fpv_bench.training.loop import PluginFailure, StageResult, StageSettings, train_stage
 from t2fpv_bench.training.profiles import Profile
@@ -57,7 +58,7 @@ def check_predictions(pred: Any, num_agents: int, predictor: Any) -> np.ndarray:
                             f"{shape}")
     if not np.isfinite(pred).all():
         bad = int((~np.isfinite(pred)).any(axis=(1, 2, 3)).sum())
-        raise PluginFailure(label, f"returned non-finite predictions for {bad} agents")
+        raise PluginFailure(label, f"returned non-finite predictions for {plural(bad, 'agent')}")
     return pred.astype(np.float32, copy=False)
 
 

@@ -52,7 +52,7 @@ def make_run(root: Path, ds_path: Path, imputer: str = "linear", predictor: str 
     for fold in folds:
         split = ds.split(fold, "test")
         a = split.arrays
-        rng = np.random.default_rng([seed, len(fold)])
+        rng = np.random.default_rng([seed, len(fold), int(corrector is not None)])
         err = base + 0.2 * (~a["is_ego"]) - (0.3 if corrector else 0.0) + rng.uniform(
             0, 0.05, split.num_agents)
         pred = make_predictions(split, err, seed)

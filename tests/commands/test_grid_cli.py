@@ -1,0 +1,152 @@
+"""`t2fpv-bench grid` end to end on the tiny dataset: the smoke grid (2 imputers x 1 predictor x
+both CoFE settings) with the local pool and with a local Ray instance gives the same numbers as
+each other and as `run`; NAOMI is trained once per fold; a second call skips everything; a
+failing cell is reported and the others finish; bad names fail first; Ctrl-C stops promptly."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from t2fpv_bench import cli
+from t2fpv_bench.runs import RunConfig, run
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = "tests.support:TinyPredictor"
+CELLS = ["linear-none-tiny-smoke-seed1", "linear-cofe-tiny-smoke-seed1",
+         "naomi-none-tiny-smoke-seed1", "naomi-cofe-tiny-smoke-seed1"]
+
+
+def _grid(ds: Path, out: Path, *extra: str) -> list[str]:
+    return ["grid", "--imputers", "linear,naomi", "--predictors", TINY, "--cofe", "both",
+            "--profile", "smoke", "--folds", "eth", "--dataset", str(ds), "--out", str(out),
+            "--jobs", "2", "--no-progress", *extra]
+
+
+def _fold_tests(out: Path) -> dict[str, dict]:
+    return {c: json.loads((out / c / "folds" / "eth.json").read_text())["test"] for c in CELLS}
+
+
+@pytest.fixture(scope="module")
+def local_grid(tiny_ds, tmp_path_factory):
+    """The smoke grid on the local pool: (output dir, cache dir, summary, exit code)."""
+    root = tmp_path_factory.mktemp("local")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("T2FPV_BENCH_CACHE", str(root / "cache"))
+        mp.setenv("PYTHONPATH", str(REPO))
+        argv = _grid(tiny_ds, root / "g", "--json")
+        rc = cli.main(argv)
+    return root / "g", root / "cache", rc
+
+
+def test_local_grid_records_every_cell_and_trains_naomi_once(local_grid, capsys):
+    out, cache, rc = local_grid
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(CELLS)
+    for cell in CELLS:
+        rec = json.loads((out / cell / "result.json").read_text())
+        assert rec["status"] == "complete" and list(rec["folds"]) == ["eth"]
+        assert rec["folds_requested"] == ["eth"]
+        stage = rec["folds"]["eth"]["imputer_stage"]
+        if cell.startswith("naomi"):  # trained by the grid's imputer task, found by the runs
+            assert stage["cached"] is True
+        else:
+            assert stage is None
+    assert len(list((cache / "imputers").glob("*/model.pt"))) == 1
+
+
+def test_local_grid_numbers_are_those_of_run(local_grid, tiny_ds, tmp_path):
+    out, _, _ = local_grid
+    rec = run(RunConfig(imputer="linear", predictor=TINY, corrector="cofe", profile="smoke",
+                        folds=("eth",), dataset=tiny_ds, out=tmp_path / "alone",
+                        progress=False))
+    assert rec["folds"]["eth"]["test"] == _fold_tests(out)["linear-cofe-tiny-smoke-seed1"]
+
+
+def test_second_call_skips_every_finished_fold(local_grid, tiny_ds, capsys, monkeypatch):
+    out, cache, _ = local_grid
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(cache))
+    before = {c: (out / c / "folds" / "eth.json").stat().st_mtime_ns for c in CELLS}
+    t0 = time.monotonic()
+    rc = cli.main(_grid(tiny_ds, out, "--json"))
+    summary = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert summary["tasks"] == {"run": 4, "skipped": 4, "failed": 0}  # only the 4 records
+    assert before == {c: (out / c / "folds" / "eth.json").stat().st_mtime_ns for c in CELLS}
+    assert {c["run"]: c["average"]["min_ade"] for c in summary["cells"]} == {
+        c: t["min_ade"] for c, t in _fold_tests(out).items()}
+    assert time.monotonic() - t0 < 120
+
+
+def test_ray_gives_the_numbers_of_the_local_pool(local_grid, tiny_ds, tmp_path, monkeypatch,
+                                                 capsys):
+    pytest.importorskip("ray")
+    out, _, _ = local_grid
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))  # NAOMI trained anew
+    monkeypatch.setenv("PYTHONPATH", str(REPO))  # Ray's workers import tests.support
+    rc = cli.main(_grid(tiny_ds, tmp_path / "g", "--executor", "ray", "--format", "csv"))
+    table = capsys.readouterr().out
+    assert rc == 0
+    assert _fold_tests(tmp_path / "g") == _fold_tests(out)
+    assert len(list((tmp_path / "cache" / "imputers").glob("*/model.pt"))) == 1
+    header, *rows = table.splitlines()
+    assert header == "imputer,CoFE,predictor,seed,folds,minADE,minFDE,status" and len(rows) == 4
+
+
+def test_failing_cell_is_reported_and_the_others_finish(tiny_ds, tmp_path, capsys,
+                                                        monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", str(REPO))
+    rc = cli.main(["grid", "--imputers", "linear", "--predictors",
+                   f"{TINY},tests.support:RaisingPredictor", "--cofe", "off", "--profile",
+                   "smoke", "--folds", "eth", "hotel", "--dataset", str(tiny_ds), "--out",
+                   str(tmp_path / "g"), "--jobs", "2", "--no-progress", "--format", "md"])
+    cap = capsys.readouterr()
+    assert rc == 1
+    failed = [ln for ln in cap.err.splitlines() if ln.startswith("t2fpv-bench: failed:")]
+    assert {ln.split(": ")[2] for ln in failed} == {"linear-none-raiser-smoke-seed1 fold eth",
+                                                    "linear-none-raiser-smoke-seed1 fold hotel"}
+    row = next(ln for ln in cap.out.splitlines() if "| linear-none" in ln or "TinyPredictor" in ln)
+    assert "complete" in row and "2/2" in row
+    rec = json.loads((tmp_path / "g" / "linear-none-tiny-smoke-seed1" / "result.json").read_text())
+    assert rec["status"] == "complete" and list(rec["folds"]) == ["eth", "hotel"]
+    assert "| failed |" in cap.out
+
+
+def test_bad_name_fails_before_any_work(tiny_ds, tmp_path, capsys):
+    rc = cli.main(["grid", "--imputers", "linear,naomii", "--predictors", "vrnn",
+                   "--dataset", str(tiny_ds), "--out", str(tmp_path / "g")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "did you mean 'naomi'" in err[0]
+    assert not (tmp_path / "g").exists()
+
+
+def test_ctrl_c_stops_the_pool_promptly(tiny_ds, tmp_path):
+    calls = tmp_path / "calls"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "T2FPV_TEST_SLEEP": "0.5",
+           "T2FPV_TEST_CALLS": str(calls), "T2FPV_BENCH_CACHE": str(tmp_path / "cache"),
+           "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "t2fpv_bench", "grid", "--imputers", "linear", "--predictors",
+         "tests.support:SlowPredictor", "--cofe", "off", "--seeds", "1,2", "--profile",
+         "smoke", "--folds", "eth", "--dataset", str(tiny_ds), "--out", str(tmp_path / "g"),
+         "--jobs", "2", "--no-progress"], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (calls.exists() and calls.read_text()) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    rc = proc.wait(timeout=30)
+    assert rc == 130 and time.monotonic() - t0 < 10
+    assert "interrupted" in proc.stderr.read()
+    n = len(calls.read_text().splitlines())
+    time.sleep(2)  # the workers are gone: no more training steps
+    assert len(calls.read_text().splitlines()) == n
+    assert not list((tmp_path / "g").glob("*/folds/eth.json"))
