@@ -34,6 +34,9 @@ COMMAND_MODULES = (
     "impute",
     "run",
     "grid",
+    "submit",
+    "leaderboard",
+    "report",
 )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -44,3 +45,15 @@ def read_json(path: Path) -> Any:
     """Read a JSON file."""
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)
+
+
+def plain(value: Any) -> Any:
+    """``value`` as plain JSON data (what writing and reading it back gives; unknown objects
+    become their ``str``)."""
+    return json.loads(json.dumps(value, default=str))
+
+
+def content_sha256(value: Any) -> str:
+    """sha256 (hex) of ``value``'s canonical JSON (sorted keys): a fingerprint of a
+    configuration."""
+    return hashlib.sha256(json.dumps(plain(value), sort_keys=True).encode()).hexdigest()

@@ -1,7 +1,7 @@
 """What a grid is: its cells (imputer x predictor x CoFE setting x seed), and the tasks that
 compute them.
 
-Every cell is one benchmark run (:func:`t2fpv_bench.runs.run`) in its own run directory under
+Every cell is one benchmark run (:func:`t2fpv_bench.runs.execute`) in its own run directory under
 the grid's output directory, named as ``t2fpv-bench run`` names it.  The tasks:
 
 * ``imputer``: train one trainable imputer (NAOMI) on one fold with one seed, into the imputer

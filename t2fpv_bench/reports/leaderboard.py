@@ -271,7 +271,8 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
     best = {(0, c) for c in range(len(table.columns))} if g.rows else set()
     t3 = table3(g)
     return {"index": i + 1, "title": g.title, "differs": g.differs,
-            "table": HtmlTable(table, bold=best, id=f"group-{i + 1}").context(),
+            "table": HtmlTable(replace(table, title=""), bold=best, id=f"group-{i + 1}"
+                               ).context(),
             "paper_rows": sorted(paper_rows),
             "table3": HtmlTable(t3, id=f"table3-{i + 1}").context() if t3 else None}
 

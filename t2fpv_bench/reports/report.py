@@ -516,9 +516,9 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
                 run.record["plugins"]["imputer"]["name"] == "linear":
             imputed = fill_linear(obs, valid)
         else:
-            notes.append(f"{m.label}: imputed and corrected histories not recorded by the run")
+            notes.append(f"{m.label}: imputed history not recorded by the run.")
         if hist is None and m.cofe:
-            notes.append(f"{m.label}: corrected history not recorded by the run")
+            notes.append(f"{m.label}: corrected history not recorded by the run.")
         panels.append(figures.ScenePanel(
             label=f"{m.label} (seed {run.seed})", obs=np.where(valid[..., None], obs, np.nan),
             imputed=imputed, corrected=corrected, gt_hist=np.asarray(a["gt_hist"][r0:r1]),

@@ -5,8 +5,10 @@
 * :mod:`~t2fpv_bench.runs.stages`: the imputer stage (cached) and the predictor stage;
 * :mod:`~t2fpv_bench.runs.fold`: one fold, trained and tested;
 * :mod:`~t2fpv_bench.runs.record`: :class:`RunRecord` / :class:`FoldRecord` and their schema;
-* :mod:`~t2fpv_bench.runs.run`: :func:`run`, which resumes what an earlier call left.
+* :mod:`~t2fpv_bench.runs.execute`: :func:`run`, which resumes what an earlier call left.
 """
+
+from typing import Any
 
 from t2fpv_bench.runs.config import RunConfig, RunError, parse_options
 from t2fpv_bench.runs.record import (
@@ -17,8 +19,20 @@ from t2fpv_bench.runs.record import (
     read_record,
     record_table,
 )
-from t2fpv_bench.runs.run import default_run_dir, run, run_dir_name
-from t2fpv_bench.training.loop import TrainingFailed
+
+#: Names served lazily, so that reading records (reports, leaderboard) does not import torch
+#: and the training code.
+_LAZY = {"default_run_dir": "t2fpv_bench.runs.execute", "run": "t2fpv_bench.runs.execute",
+         "run_dir_name": "t2fpv_bench.runs.execute", "TrainingFailed": "t2fpv_bench.training.loop"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 't2fpv_bench.runs' has no attribute {name!r}")
+
 
 __all__ = ["FoldRecord", "RecordError", "RunConfig", "RunError", "RunRecord", "TrainingFailed",
            "default_run_dir", "format_table", "parse_options", "read_record", "record_table",

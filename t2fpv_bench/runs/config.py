@@ -24,7 +24,7 @@ class RunError(BenchError):
 class RunConfig:
     """Everything that defines a run.  Plugin names are registry names or ``pkg.mod:Class``;
     ``*_options`` are the plugins' constructor keyword arguments (recorded in the result).
-    The config is never modified by :func:`~t2fpv_bench.runs.run`."""
+    The config is never modified by :func:`~t2fpv_bench.runs.execute`."""
 
     imputer: str
     predictor: str

@@ -11,6 +11,7 @@ import numpy as np
 from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module, to_numpy
 from t2fpv_bench.constants import OBS_LEN, K
+from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.raw import cache_root, sha256_file
 from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
 from t2fpv_bench.runs.record import FoldRecord
@@ -96,6 +97,11 @@ class FoldRunner:
                             (("imputer", imputer), ("corrector", corrector),
                              ("predictor", predictor)) if v is not None}}
         write_predictions(self.run_dir / pred_rel, test.agent_keys(), pred, metadata=meta)
+        # the histories the predictor was given (and the imputer's, before a corrector), for
+        # reports: float32 [A, 8, 2] in test-split row order
+        write_npz(self.run_dir / "histories" / f"{fold}.npz",
+                  {"imputed": to_numpy(hist_before).astype(np.float32),
+                   "final": to_numpy(hist_after).astype(np.float32)})
         # score exactly what is stored, the way `t2fpv-bench evaluate` scores it
         summary = score_split(read_predictions(self.run_dir / pred_rel), None, test,
                               where=str(self.run_dir / pred_rel))

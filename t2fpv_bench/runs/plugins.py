@@ -7,14 +7,13 @@ names, fingerprints and cache keys all use it, so two configurations never share
 
 from __future__ import annotations
 
-import hashlib
 import inspect
-import json
 from dataclasses import dataclass
 from typing import Any
 
 from t2fpv_bench.api import KINDS, TrainingSpec, plugin_label
 from t2fpv_bench.arrays import has_trainable_parameters
+from t2fpv_bench.jsonio import content_sha256, plain
 from t2fpv_bench.runs.config import RunConfig, RunError
 
 _DESCRIPTIONS: dict[type, dict[str, Any]] = {}
@@ -33,16 +32,15 @@ def describe(cls: type | None) -> dict[str, Any] | None:
 
 def config_hash(config: dict[str, Any]) -> str:
     """Short sha256 of a plugin configuration (canonical JSON)."""
-    blob = json.dumps(config, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:8]
+    return content_sha256(config)[:8]
 
 
 def identity_token(obj: Any, defaults: dict[str, Any] | None) -> str:
     """``name`` for a plugin built with its defaults, else ``name_<config hash>``."""
     cls = type(obj)
     name = cls.name or cls.__name__
-    config = json.loads(json.dumps(obj.get_config(), default=str))
-    if defaults is not None and config == json.loads(json.dumps(defaults, default=str)):
+    config = plain(obj.get_config())
+    if defaults is not None and config == plain(defaults):
         return name
     return f"{name}_{config_hash(config)}"
 

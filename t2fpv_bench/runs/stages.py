@@ -12,8 +12,6 @@
 from __future__ import annotations
 
 import fcntl
-import hashlib
-import json
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,6 +26,7 @@ from t2fpv_bench.arrays import to_numpy
 from t2fpv_bench.batch import TrainingBatch, scene_rows
 from t2fpv_bench.constants import K
 from t2fpv_bench.errors import BenchError
+from t2fpv_bench.jsonio import content_sha256
 from t2fpv_bench.runs.plugins import describe, trainable
 from t2fpv_bench.tables import plural
 from t2fpv_bench.training.checkpoint import CHECKPOINT_VERSION, load_checkpoint, save_atomic
@@ -154,8 +153,7 @@ def train_imputer(ds: Any, fold: str, profile: Profile, seed: int, imputer: torc
         "imputer": describe(cls), "config": imputer.get_config(),
         "settings": settings.to_dict(), "val_scenes": profile.max_val_scenes,
     }
-    identity = json.loads(json.dumps(identity, sort_keys=True, default=str))
-    key = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    key = content_sha256(identity)
     folder = cache / "imputers" / key
     with cache_lock(folder):  # a second trainer of the same key waits, then loads the model
         return _train_imputer_locked(ds, fold, profile, seed, imputer, settings, folder, key,

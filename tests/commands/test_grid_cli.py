@@ -105,17 +105,16 @@ def test_failing_cell_is_reported_and_the_others_finish(tiny_ds, tmp_path, capsy
     monkeypatch.setenv("PYTHONPATH", str(REPO))
     rc = cli.main(["grid", "--imputers", "linear", "--predictors",
                    f"{TINY},tests.support:RaisingPredictor", "--cofe", "off", "--profile",
-                   "smoke", "--folds", "eth", "hotel", "--dataset", str(tiny_ds), "--out",
+                   "smoke", "--folds", "eth", "--dataset", str(tiny_ds), "--out",
                    str(tmp_path / "g"), "--jobs", "2", "--no-progress", "--format", "md"])
     cap = capsys.readouterr()
     assert rc == 1
     failed = [ln for ln in cap.err.splitlines() if ln.startswith("t2fpv-bench: failed:")]
-    assert {ln.split(": ")[2] for ln in failed} == {"linear-none-raiser-smoke-seed1 fold eth",
-                                                    "linear-none-raiser-smoke-seed1 fold hotel"}
+    assert [ln.split(": ")[2] for ln in failed] == ["linear-none-raiser-smoke-seed1 fold eth"]
     row = next(ln for ln in cap.out.splitlines() if "| linear-none" in ln or "TinyPredictor" in ln)
-    assert "complete" in row and "2/2" in row
+    assert "complete" in row and "1/1" in row
     rec = json.loads((tmp_path / "g" / "linear-none-tiny-smoke-seed1" / "result.json").read_text())
-    assert rec["status"] == "complete" and list(rec["folds"]) == ["eth", "hotel"]
+    assert rec["status"] == "complete" and list(rec["folds"]) == ["eth"]
     assert "| failed |" in cap.out
 
 

@@ -7,8 +7,6 @@ numbers an uninterrupted run gives.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 import sys
 import time
@@ -18,7 +16,7 @@ from typing import Any
 from t2fpv_bench.arrays import is_torch_module_class
 from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.constants import K
-from t2fpv_bench.jsonio import read_json, write_json_atomic
+from t2fpv_bench.jsonio import content_sha256, plain, read_json, write_json_atomic
 from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs.config import RunConfig, RunError
 from t2fpv_bench.runs.fold import FoldRunner
@@ -110,8 +108,8 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
         "device": config.device,
         "dataset": {"content_hash": ds.content_hash, "source": ds.source},
     }
-    identity = json.loads(json.dumps(identity, default=str))
-    fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    identity = plain(identity)
+    fingerprint = content_sha256(identity)
 
     ident_path = run_dir / "run.json"
     if ident_path.exists():

@@ -1,0 +1,115 @@
+"""A generated report and leaderboard opened in a real headless browser (Debian's chromium
+driven by Playwright): tables and figures render, the console stays clean, injected markup is
+inert.  Screenshots go to ``$T2FPV_BENCH_SCREENSHOTS`` when set (else the test's tmp dir).
+
+The browser is required: without Playwright or chromium the test fails saying what to install
+(``.ci/run`` installs both).  ``$T2FPV_BENCH_CHROMIUM`` overrides the browser's path.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.reports.leaderboard import write_leaderboard
+from t2fpv_bench.reports.report import write_report
+from t2fpv_bench.reports.submissions import load_entries, record_entry, write_entry
+from tests.reports.support import make_run
+
+#: A name that would run script in the page if it were not escaped.
+EVIL = "<img src=x onerror=\"document.title='pwned'\"><script>window.pwned=1</script>"
+
+
+def _browser_path() -> str:
+    path = os.environ.get("T2FPV_BENCH_CHROMIUM") or next(
+        (p for p in (shutil.which(n) for n in ("chromium", "chromium-browser")) if p), None)
+    if not path or not os.access(path, os.X_OK):
+        pytest.fail(f"headless browser test: chromium not found ({path or 'not on PATH'}; "
+                    "apt-get install chromium, or set T2FPV_BENCH_CHROMIUM to a Chromium "
+                    "binary)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.fail("headless browser test: the playwright package is not installed "
+                    "(pip install playwright; the browser itself comes from apt: chromium)")
+    path = _browser_path()
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=path, args=["--no-sandbox"])
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def pages(grid: Path, tiny_report_ds: Path, tmp_path_factory: pytest.TempPathFactory):
+    tmp = tmp_path_factory.mktemp("browser")
+    evil = make_run(tmp / "runs", tiny_report_ds, predictor_name=EVIL,
+                    predictor_distribution="evil", folds=("eth", "hotel"), base=1.4)
+    report = tmp / "report.html"
+    write_report([grid, evil], report, Dataset.open(tiny_report_ds), scenes=["eth:5"],
+                 title=f"report {EVIL}")
+    subs = tmp / "subs"
+    for i, run in enumerate([*sorted(grid.iterdir()), evil]):
+        rec, name = record_entry(run)
+        write_entry(rec, subs, f"{i}-{name}")
+    write_leaderboard(load_entries(subs), tmp / "results")
+    return report, tmp / "results" / "leaderboard.html"
+
+
+def _open(browser, path: Path, shot: str):
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    problems: list[str] = []
+    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+            if m.type in ("error", "warning") else None)
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("request", lambda r: problems.append(f"request: {r.url}")
+            if not r.url.startswith("file://") else None)
+    page.goto(path.as_uri())
+    page.wait_for_load_state("load")
+    out = Path(os.environ.get("T2FPV_BENCH_SCREENSHOTS") or path.parent)
+    out.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(out / shot), full_page=True)
+    return page, problems
+
+
+def _inert(page) -> None:
+    assert page.evaluate("typeof window.pwned") == "undefined"
+    assert page.title() != "pwned"  # the onerror handler never ran
+    assert page.locator("img").count() == 0 and page.locator("script").count() == 0
+    assert "<script>window.pwned=1</script>" in page.inner_text("body")  # shown as text
+
+
+def test_report_renders_in_a_browser(browser, pages) -> None:
+    page, problems = _open(browser, pages[0], "report.png")
+    assert problems == []
+    assert page.locator("table.t").count() >= 8
+    assert page.locator("table.t tbody tr").count() >= 20
+    svgs = page.locator("figure svg")
+    assert svgs.count() == 2
+    for i in range(2):
+        box = svgs.nth(i).bounding_box()
+        assert box and box["width"] > 300 and box["height"] > 150
+    assert page.locator("#cofe tbody tr").count() == 1
+    assert page.locator("td.b").count() >= 3  # bold CoFE cells
+    _inert(page)
+    page.close()
+
+
+def test_leaderboard_renders_in_a_browser(browser, pages) -> None:
+    page, problems = _open(browser, pages[1], "leaderboard.png")
+    assert problems == []
+    rows = page.locator("#group-1 tbody tr")
+    assert rows.count() == 5  # 3 methods + 2 paper rows
+    assert page.locator("#group-1 tr.paper").count() == 2
+    first = page.locator("#group-1 tbody tr").first.inner_text()
+    assert "linear + cofe + vrnn" in first and "reproduced" in first
+    _inert(page)
+    page.close()
