@@ -48,7 +48,7 @@ def build_tiny_dataset(tmp: Path, peds: int = 8, frames: int = 40) -> Path:
     loses a seeded selection of observed points (NaN, valid False; >= 3 kept), so imputers and
     correctors have work.  Manifest hashes are rewritten with the dataset package's helpers."""
     from t2fpv_bench.dataset.build import build_dataset
-    from t2fpv_bench.dataset.format import MANIFEST, canonical_hash
+    from t2fpv_bench.dataset.format import MANIFEST, content_hash
     from t2fpv_bench.dataset.npzio import read_npz, write_npz
     from t2fpv_bench.raw import sha256_file
 
@@ -70,7 +70,7 @@ def build_tiny_dataset(tmp: Path, peds: int = 8, frames: int = 40) -> Path:
         arrays.update(valid=valid, obs=obs, heading=heading)
         write_npz(out / rel, arrays)
         manifest["files"][rel] = sha256_file(out / rel)
-    manifest["content_hash"] = canonical_hash(manifest["files"])
+    manifest["content_hash"] = content_hash(manifest)
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return out
 

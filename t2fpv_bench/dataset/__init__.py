@@ -21,10 +21,11 @@ import numpy as np
 from t2fpv_bench.batch import SceneBatch, TrainingBatch, scene_rows
 from t2fpv_bench.dataset.format import (
     AGENT_ARRAYS,
-    FORMAT_VERSION,
     MANIFEST,
+    READ_FORMAT_VERSIONS,
+    REQUIRED_FIELDS,
     SPLIT_SPEC,
-    canonical_hash,
+    content_hash,
 )
 from t2fpv_bench.dataset.npzio import read_npz
 from t2fpv_bench.errors import DatasetError
@@ -46,19 +47,31 @@ def read_manifest(root: Path) -> dict[str, Any]:
         raise DatasetError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(manifest, dict):
         raise DatasetError(f"{path}: expected a JSON object")
-    for key in ("format_version", "source", "files", "content_hash"):
+    version = manifest.get("format_version")
+    if version not in READ_FORMAT_VERSIONS:
+        raise DatasetError(
+            f"{path}: format_version {version!r} is not supported "
+            f"(expected one of {', '.join(map(str, READ_FORMAT_VERSIONS))})"
+        )
+    for key in REQUIRED_FIELDS[version]:
         if key not in manifest:
             raise DatasetError(f"{path}: missing field {key!r}")
-    if manifest["format_version"] != FORMAT_VERSION:
-        raise DatasetError(
-            f"{path}: format_version {manifest['format_version']!r} is not supported "
-            f"(expected {FORMAT_VERSION})"
-        )
+    if version == 1 and "raw_values" in manifest:
+        raise DatasetError(f"{path}: format_version 1 with a format-2 field 'raw_values' "
+                           "(edited manifest?)")
     files = manifest["files"]
     if not isinstance(files, dict):
         raise DatasetError(f"{path}: field 'files' must map file names to sha256")
-    if canonical_hash(files) != manifest["content_hash"]:
-        raise DatasetError(f"{path}: content_hash does not match the listed file hashes")
+    try:
+        expected = content_hash(manifest)
+    except ValueError:
+        expected = None
+    if expected != manifest["content_hash"]:
+        covered = ("the listed file hashes" if version == 1 else
+                   "the manifest's data fields (files, source, seed, params, raw_values, "
+                   "stats, ...)")
+        raise DatasetError(f"{path}: content_hash does not match {covered}; the manifest "
+                           "or the files were edited")
     return manifest
 
 
@@ -156,6 +169,13 @@ class Dataset:
     def content_hash(self) -> str:
         """The dataset's identity."""
         return str(self.manifest["content_hash"])
+
+    @property
+    def builder_version(self) -> int:
+        """The builder version that made the dataset (1 for datasets that recorded the package
+        version, as builder 1 did)."""
+        value = self.manifest.get("builder_version")
+        return value if isinstance(value, int) else 1
 
     @property
     def source(self) -> str:

@@ -34,7 +34,13 @@ from t2fpv_bench.dataset.assemble import (
     concat_scenes,
 )
 from t2fpv_bench.dataset.card import json_safe, split_card
-from t2fpv_bench.dataset.format import FORMAT_VERSION, MANIFEST, SPLIT_ARRAYS, canonical_hash
+from t2fpv_bench.dataset.format import (
+    BUILDER_VERSION,
+    FORMAT_VERSION,
+    MANIFEST,
+    SPLIT_ARRAYS,
+    content_hash,
+)
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.tracking_eval import (
     COUNT_FIELDS,
@@ -60,7 +66,7 @@ EVAL_GROUP = 32
 class _Unit:
     """One work unit: a chunk of windows of one distinct raw content."""
 
-    content: str  # sha256
+    content: str  # values sha256
     chunk: int
     traj: RawTrajectories
     windows: np.ndarray  # int64 [n, 2] (ego col, start row)
@@ -156,10 +162,16 @@ def _mark_evaluated(rows: list[np.ndarray], files: list[_Content], eval_windows:
 
 
 def _plan(raw_dir: Path, eval_windows: int
-          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str]]:
+          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str], dict[str, str]]:
+    """Read every split file; distinct contents are keyed by the values sha256 (formatting of
+    the files does not matter).  Returns the contents, the split plans and the byte and values
+    sha256 of every file."""
+    from t2fpv_bench.perception.identity import values_sha256
+
     contents: dict[str, _Content] = {}
     plans: list[_SplitPlan] = []
     raw_hashes: dict[str, str] = {}
+    raw_values: dict[str, str] = {}
     for fold in FOLDS:
         for split in SPLITS:
             names: list[str] = []
@@ -167,18 +179,20 @@ def _plan(raw_dir: Path, eval_windows: int
             for path in split_files(raw_dir, fold, split):
                 name = path.relative_to(raw_dir).as_posix()
                 traj = read_split_file(path, name)
-                if traj.sha256 not in contents:
+                key = values_sha256(traj)
+                if key not in contents:
                     w = ego_windows(traj)
-                    contents[traj.sha256] = _Content(
+                    contents[key] = _Content(
                         traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64))
                 names.append(name)
-                shas.append(traj.sha256)
+                shas.append(key)
                 raw_hashes[name] = traj.sha256
+                raw_values[name] = key
             rows = _select_windows(split, names, [contents[sha] for sha in shas])
             picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows,
                                      len(plans))
             plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
-    return contents, plans, raw_hashes
+    return contents, plans, raw_hashes, raw_values
 
 
 def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
@@ -308,7 +322,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
     params = _default_params(params)
-    contents, plans, raw_hashes = _plan(raw_dir, int(tracking_windows))
+    contents, plans, raw_hashes, raw_values = _plan(raw_dir, int(tracking_windows))
     units = _units(contents, source, params, seed)
     results = _run_all(units, max(1, int(workers)), progress)
 
@@ -345,15 +359,17 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,
-            "builder_version": __version__,
+            "builder_version": BUILDER_VERSION,
+            "package_version": __version__,
             "source": source,
             "seed": int(seed),
             "params": build_params(source, params, int(tracking_windows)),
             "raw_files": dict(sorted(raw_hashes.items())),
+            "raw_values": dict(sorted(raw_values.items())),
             "files": files,
-            "content_hash": canonical_hash(files),
             "stats": json_safe(stats),
         }
+        manifest["content_hash"] = content_hash(manifest)
         text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
         (tmp / MANIFEST).write_text(text, encoding="utf-8")
         if out.exists():

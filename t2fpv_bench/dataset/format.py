@@ -4,9 +4,27 @@ from __future__ import annotations
 
 import hashlib
 import json
+from typing import Any
 
-FORMAT_VERSION = 1
+#: Format version written by this builder (2: the content hash covers the whole data
+#: description, see :func:`content_hash`).
+FORMAT_VERSION = 2
+#: Format versions the reader accepts (1: the content hash covers ``files`` only).
+READ_FORMAT_VERSIONS = (1, 2)
+#: Version of the builder's algorithm (perception and assembly); a change of it changes the
+#: data.  Builder 1 recorded the package version ("0.1.0") instead.
+BUILDER_VERSION = 2
 MANIFEST = "manifest.json"
+#: Manifest fields that do not describe the data, so the format-2 content hash leaves them out:
+#: the hash itself, the byte sha256 of the raw files (line endings and spacing; their parsed
+#: values are in ``raw_values``) and the package version that ran the builder.
+UNHASHED_FIELDS = ("content_hash", "raw_files", "package_version")
+#: Fields every manifest of a format has.
+REQUIRED_FIELDS: dict[int, tuple[str, ...]] = {
+    1: ("format_version", "source", "files", "content_hash"),
+    2: ("format_version", "builder_version", "source", "seed", "params", "raw_files",
+        "raw_values", "files", "content_hash", "stats"),
+}
 
 #: Arrays of every split file, in file order, with their dtype kind and trailing shape.
 SPLIT_SPEC: dict[str, tuple[str, tuple[int, ...]]] = {
@@ -29,7 +47,19 @@ AGENT_ARRAYS: tuple[str, ...] = ("obs", "valid", "heading", "gt_hist", "gt_fut",
                                  "file_index", "window_start", "ego_id", "agent_id")
 
 
-def canonical_hash(files: dict[str, str]) -> str:
+def canonical_hash(files: dict[str, Any]) -> str:
     """Return the sha256 of the canonical JSON (sorted keys, no spaces) of ``files``."""
-    text = json.dumps(files, sort_keys=True, separators=(",", ":"))
+    text = json.dumps(files, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def content_hash(manifest: dict[str, Any]) -> str:
+    """Return the content hash a manifest must carry, by its ``format_version``.
+
+    Format 1: the canonical hash of ``files``.  Format 2: the canonical hash of every field
+    except :data:`UNHASHED_FIELDS` (so ``source``, ``seed``, ``params``, ``raw_values``,
+    ``files``, ``stats`` and any other field describing the data are covered).
+    """
+    if manifest.get("format_version") == 1:
+        return canonical_hash(manifest["files"])
+    return canonical_hash({k: v for k, v in manifest.items() if k not in UNHASHED_FIELDS})

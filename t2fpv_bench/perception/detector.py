@@ -22,7 +22,9 @@ heading is the body's GT heading plus Gaussian noise, reversed with probability
 ``false_positive_max_depth``, with a uniform heading.
 
 Randomness: every (ego, frame) image has its own generator, seeded from
-``SeedSequence([seed, sha256 of the raw file's content, ego id, frame id])``.  One call draws
+``SeedSequence([seed, values sha256 of the raw file, ego id, frame id])`` (the canonical hash of
+its parsed values, :func:`~t2fpv_bench.perception.identity.values_sha256`, so the file's
+formatting does not matter).  One call draws
 the image's uniforms in a fixed layout (``PAIR_UNIFORMS`` for the false positives, then
 ``BODY_UNIFORMS`` per other pedestrian present in the frame, in column order), so the result of
 an image depends only on that key and the scene, never on which windows, workers or order

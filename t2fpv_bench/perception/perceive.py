@@ -22,6 +22,7 @@ from t2fpv_bench.perception.detector import (
     image_uniforms,
     pair_normal,
 )
+from t2fpv_bench.perception.identity import values_sha256
 from t2fpv_bench.perception.params import PerceptionParams, step_seconds
 from t2fpv_bench.perception.render import rasterise, silhouettes
 from t2fpv_bench.perception.tracker import track_windows
@@ -92,6 +93,7 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         yaw = scene_headings(traj, params)
     present = traj.present
     xy = traj.xy
+    rkey = values_sha256(traj)
     q_total = len(pair_ego)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
         "bp", "bped", "bvis", "bin", "bfull", "dp", "dped", "dxy", "dhd")}
@@ -117,7 +119,7 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         drawn = sil.drawn
         for i in np.nonzero(cam_ok)[0]:
             a, b = bounds[i], bounds[i + 1]
-            u = image_uniforms(seed, traj.sha256, traj.ped_ids[eg[i]], traj.frames[rw[i]],
+            u = image_uniforms(seed, rkey, traj.ped_ids[eg[i]], traj.frames[rw[i]],
                                b - a)
             u_pair[i] = u[:PAIR_UNIFORMS]
             u_body[a:b] = u[PAIR_UNIFORMS:].reshape(b - a, BODY_UNIFORMS)
@@ -127,8 +129,8 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
                 visible[rows] = vis
                 in_image[rows] = inn
                 full[rows] = ful
-        bias = pair_normal(seed, traj.sha256, traj.ped_ids[eg[lq]], traj.ped_ids[ped])
-        latent = pair_normal(seed, traj.sha256, traj.ped_ids[eg[lq]], traj.ped_ids[ped],
+        bias = pair_normal(seed, rkey, traj.ped_ids[eg[lq]], traj.ped_ids[ped])
+        latent = pair_normal(seed, rkey, traj.ped_ids[eg[lq]], traj.ped_ids[ped],
                              salt=DETECT_SALT)
         found, dxy, dhd = detect(visible, in_image, full, axis, yaw[rw[lq], ped], cam_xy[lq],
                                  cam_yaw[lq], u_body, bias, params, latent)

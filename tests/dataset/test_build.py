@@ -84,7 +84,8 @@ def test_same_bytes_for_any_worker_count(sim_pair):
     ds = Dataset.open(a)
     assert ds.source == "sim" and len(ds.content_hash) == 64
     m = ds.manifest
-    assert m["format_version"] == 1 and m["seed"] == 0
+    assert m["format_version"] == 2 and m["seed"] == 0 and m["builder_version"] == 2
+    assert set(m["raw_values"]) == set(m["raw_files"])
     assert "perception" in m["params"] and m["params"]["assembly"]["min_pixels"] == 100
     assert len(m["raw_files"]) == 45
     tr = m["stats"]["eth"]["test"]
@@ -241,3 +242,92 @@ def test_cli_sim_tracking_windows_option(tiny_raw, tmp_path, capsys):
             assert ds.stats[fold][split]["tracking_eval_windows"] <= 2
     assert main(["stats", str(out)]) == 0
     assert "mota" in capsys.readouterr().out
+
+
+def _crlf_variant(src: Path, dst: Path) -> Path:
+    """Copy a raw tree, rewriting every file with CRLF line endings, trailing spaces and
+    extra trailing zeros (the same values, different bytes)."""
+    for path in sorted(src.rglob("*.txt")):
+        target = dst / path.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        rows = [ln.split() for ln in path.read_text().splitlines()]
+        text = "".join(f"{f} {p}  {x}0 {y}  \r\n" for f, p, x, y in rows)
+        target.write_bytes(text.encode())
+    return dst
+
+
+def test_raw_formatting_does_not_change_the_dataset(tiny_raw, sim_pair, tmp_path):
+    raw2 = _crlf_variant(tiny_raw, tmp_path / "raw_crlf")
+    other = build_dataset(raw2, tmp_path / "crlf", source="sim", progress=False,
+                          tracking_windows=3)
+    a, b = Dataset.open(sim_pair[0]).manifest, Dataset.open(other).manifest
+    assert a["raw_files"] != b["raw_files"]  # the byte hashes differ ...
+    assert a["raw_values"] == b["raw_values"]  # ... the parsed values do not
+    assert a["content_hash"] == b["content_hash"]
+    fa, fb = _files(sim_pair[0]), _files(other)
+    assert {k: v for k, v in fa.items() if k.endswith(".npz")} == \
+        {k: v for k, v in fb.items() if k.endswith(".npz")}
+
+
+def _edit_manifest(root: Path, edit) -> None:
+    path = root / "manifest.json"
+    m = json.loads(path.read_text())
+    edit(m)
+    path.write_text(json.dumps(m, indent=2) + "\n")
+
+
+@pytest.mark.parametrize("edit", [
+    lambda m: m.update(source="bev"),
+    lambda m: m.update(seed=3),
+    lambda m: m["stats"]["eth"]["test"].update(num_ego=999),
+    lambda m: m["params"]["perception"].update(p_detect_max=0.5),
+    lambda m: m["raw_values"].update({"eth/test/biwi_eth.txt": "0" * 64}),
+    lambda m: m.update(builder_version="0.1.0"),
+], ids=["source", "seed", "stats", "params", "raw_values", "builder_version"])
+def test_edited_data_fields_fail_verify_and_open(sim_pair, tmp_path, capsys, edit):
+    import shutil
+
+    copy = tmp_path / "edited"
+    shutil.copytree(sim_pair[0], copy)
+    _edit_manifest(copy, edit)
+    with pytest.raises(DatasetError, match="content_hash does not match"):
+        Dataset.open(copy)
+    assert main(["verify", str(copy)]) == 2
+    assert "content_hash does not match" in capsys.readouterr().err
+
+
+def test_byte_hashes_and_package_version_are_not_data(sim_pair, tmp_path):
+    import shutil
+
+    copy = tmp_path / "edited"
+    shutil.copytree(sim_pair[0], copy)
+    _edit_manifest(copy, lambda m: m.update(package_version="9.9",
+                                            raw_files={k: "1" * 64 for k in m["raw_files"]}))
+    assert Dataset.open(copy).content_hash == Dataset.open(sim_pair[0]).content_hash
+
+
+def test_format_1_datasets_still_open_and_verify(bev, tmp_path, capsys):
+    """A dataset written by builder 1 (format 1: the content hash covers ``files`` only, the
+    package version as builder version, no ``raw_values``) still opens and verifies."""
+    import shutil
+
+    from t2fpv_bench.dataset.format import canonical_hash
+
+    old = tmp_path / "old"
+    shutil.copytree(bev, old)
+
+    def to_v1(m):
+        for key in ("raw_values", "package_version"):
+            m.pop(key)
+        m.update(format_version=1, builder_version="0.1.0",
+                 content_hash=canonical_hash(m["files"]))
+
+    _edit_manifest(old, to_v1)
+    ds = Dataset.open(old)
+    assert ds.builder_version == 1 and ds.content_hash == canonical_hash(ds.manifest["files"])
+    assert main(["verify", str(old)]) == 0
+    assert canonical_hash(ds.manifest["files"]) in capsys.readouterr().out
+    # a format-2 field in a format-1 manifest is refused
+    _edit_manifest(old, lambda m: m.update(raw_values={}))
+    with pytest.raises(DatasetError, match="format_version 1 with a format-2 field"):
+        Dataset.open(old)

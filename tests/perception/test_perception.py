@@ -407,3 +407,17 @@ def test_perceive_windows_does_not_depend_on_window_order() -> None:
         np.testing.assert_array_equal(a.vis_pixels[a.vis_window == w],
                                       b.vis_pixels[b.vis_window == j])
         np.testing.assert_array_equal(a.det_xy[a.det_window == w], b.det_xy[b.det_window == j])
+
+
+def test_values_sha256_ignores_formatting_but_not_values():
+    from t2fpv_bench.perception.identity import values_sha256
+    from t2fpv_bench.raw import parse_split_text
+
+    text = "0\t1\t1.5\t2.0\n0\t2\t3.0\t4.0\n10\t1\t1.6\t2.1\n"
+    crlf = "10 1 1.60 2.100  \r\n0 2 3 4\r\n0 1 1.5 2\r\n"
+    a, b = parse_split_text(text, "a.txt"), parse_split_text(crlf, "b.txt")
+    assert a.sha256 != b.sha256
+    assert values_sha256(a) == values_sha256(b)
+    moved = parse_split_text(text.replace("1.6", "1.7"), "a.txt")
+    renumbered = parse_split_text(text.replace("\t2\t", "\t3\t"), "a.txt")
+    assert len({values_sha256(a), values_sha256(moved), values_sha256(renumbered)}) == 3
