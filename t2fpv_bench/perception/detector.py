@@ -1,41 +1,63 @@
-"""Simulated monocular 3D pedestrian detector on the rendered visibility.
+"""Simulated monocular 3D pedestrian detector on the rendered instance image.
 
-For every body drawn in an ego image the detector fires with probability
-``p = p_detect_max * (1 - occlusion) ** occlusion_power * (1 - truncation) ** truncation_power *
-(1 - exp(-visible / pixel_scale))`` (zero below ``min_pixels`` visible pixels), where
-``occlusion = 1 - visible / in_image`` and ``truncation = 1 - in_image / full`` (the part of the
-silhouette cut off by the image border).  Misses are correlated over time: the detector fires
-where ``sqrt(r) * d + sqrt(1 - r) * z < Phi^-1(p)`` (``r = detect_pair_share``), with ``d`` a
-standard normal "detectability" an ego keeps for one pedestrian (contrast, clothing, pose: a
-detector misses a given person consistently) and ``z`` drawn anew per image, so every image
-keeps the probability ``p`` while a pair is detected mostly in all or in few frames.
+The detector sees, per body drawn in an ego image, what a 2D/3D box head would see: the box of
+the body's visible pixels, the box of its whole (amodal) silhouette, and its visible, un-occluded
+and whole areas (:class:`BodyViews`).  From them it derives, per body (every parameter is in
+:class:`~t2fpv_bench.perception.params.PerceptionParams`, with its real-world cause):
 
-A detection is the body's ground position, perturbed in the camera frame: Gaussian depth
-error with standard deviation ``depth_sigma0 + depth_sigma_rel * depth`` (monocular depth is
-weak) and lateral error ``lateral_sigma0 + lateral_sigma_rel * depth``, then mapped back to the
-world.  A share ``depth_bias_share`` of the
-depth error variance is a bias that an ego keeps for one pedestrian (a monocular detector
-misjudges a given person's size consistently), the rest is drawn anew every frame.  Its
-heading is the body's GT heading plus Gaussian noise, reversed with probability
-``heading_flip_prob``.  Each image adds a Poisson number (mean ``false_positive_rate``, at most
-``FP_SLOTS``) of false positives, uniform in the horizontal FOV at depths 1 m ..
-``false_positive_max_depth``, with a uniform heading.
+* a **confidence score** ``sigmoid(score_bias + score_size * log(h_vis / score_ref_px)
+  - score_occlusion * occlusion - score_truncation * truncation + noise)`` with ``h_vis`` the
+  visible box height, ``occlusion = 1 - visible / in_image`` and ``truncation = 1 - in_image /
+  full`` (the part of the silhouette cut off by the image border).  The noise is a standard
+  normal "detectability" an ego keeps for one pedestrian (share ``score_pair_share`` of its
+  variance: contrast, clothing and pose make a detector miss a given person consistently) plus
+  a per-image draw.  A body is reported when its score reaches ``score_threshold`` and it has
+  at least ``min_pixels`` visible pixels;
+* **depth from apparent size**: the detector assumes every person is ``prior_height`` tall, so
+  the depth of the body's front is ``focal_px * prior_height / h``, with ``h`` the visible box
+  height completed by a share ``amodal_completion`` of what occlusion or the image border cut
+  off (a detector guesses part of a hidden body).  A person taller than the prior looks too
+  close to every ego; a truncated or occluded body (a shrunken box) looks too far, which gives
+  the close-range bias where the feet leave the image (below about 2.4 m for the 1.6 m camera);
+* a **distance-dependent depth bias**: the estimate is pulled toward ``depth_center`` by a
+  share ``depth_shrink`` (a learned depth regressor regresses toward the depths it was trained
+  on: near people too far, far people too near);
+* **multiplicative depth noise**: ``exp(depth_pair_sigma * b + sigma_frame * z)`` with ``b`` a
+  standard normal an ego keeps for one pedestrian (pose and clothing mislead the size cue
+  consistently) and ``z`` drawn per image, ``sigma_frame = hypot(depth_jitter_rel,
+  box_px_sigma / h)`` (the box edges jitter by a few pixels, which matters more for small
+  boxes);
+* the **bearing** from the box centre: the visible box centre moved a share
+  ``amodal_completion`` toward the whole silhouette's centre, plus ``bearing_px_sigma`` pixels
+  of noise; the position is the point at the estimated depth on that viewing ray, so the depth
+  error lies along the ray and the bearing error stays small off-axis;
+* the heading: the GT heading plus Gaussian noise, reversed with ``heading_flip_prob``
+  (front/back confusion of a 3D box).
+
+False positives: each image adds a Poisson number (mean ``false_positive_rate``, at most
+``FP_SLOTS``) of low-score clutter detections, uniform in the horizontal FOV at depths 1 m ..
+``false_positive_max_depth`` with a uniform heading and a score uniform between
+``score_threshold`` and ``false_positive_max_score``; and a partly occluded, detected body gets a
+duplicate with probability ``duplicate_rate * occlusion`` (a second box on its visible part at
+an occlusion boundary), at a depth off by up to ``duplicate_depth_rel`` of the distance and
+with its score times ``duplicate_score_factor``.
 
 Randomness: every (ego, frame) image has its own generator, seeded from
 ``SeedSequence([seed, values sha256 of the raw file, ego id, frame id])`` (the canonical hash of
 its parsed values, :func:`~t2fpv_bench.perception.identity.values_sha256`, so the file's
-formatting does not matter).  One call draws
-the image's uniforms in a fixed layout (``PAIR_UNIFORMS`` for the false positives, then
-``BODY_UNIFORMS`` per other pedestrian present in the frame, in column order), so the result of
-an image depends only on that key and the scene, never on which windows, workers or order
-asked for it.  The per-(ego, pedestrian) depth bias and detectability are standard normals
-computed by a counter-based hash (splitmix64) of ``(seed, sha256, ego id, pedestrian id)`` (with
-a different salt each), equally independent of order.
+formatting does not matter).  One call draws the image's uniforms in a fixed layout
+(``PAIR_UNIFORMS`` for the false positives, then ``BODY_UNIFORMS`` per other pedestrian present
+in the frame, in column order), so the result of an image depends only on that key and the
+scene, never on which windows, workers or order asked for it.  The per-(ego, pedestrian) depth
+bias and detectability and the per-pedestrian body height are standard normals computed by a
+counter-based hash (splitmix64) of ``(seed, values sha256, ego id, pedestrian id)`` (with a
+different salt each; the height uses ego id -1, so every ego sees the same body).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtri
@@ -46,12 +68,13 @@ from t2fpv_bench.perception.params import PerceptionParams
 
 #: Most false positives one image can hold.
 FP_SLOTS = 4
-#: Uniforms per false-positive slot: depth, bearing, heading.
-_FP_UNIFORMS = 3
+#: Uniforms per false-positive slot: depth, bearing, heading, score.
+_FP_UNIFORMS = 4
 #: Uniforms drawn per image before the per-body block: FP count, then FP slots.
 PAIR_UNIFORMS = 1 + FP_SLOTS * _FP_UNIFORMS
-#: Uniforms per other pedestrian: detect, depth noise, lateral noise, heading noise, flip.
-BODY_UNIFORMS = 5
+#: Uniforms per other pedestrian: score noise, depth noise, bearing noise, heading noise, flip,
+#: duplicate, duplicate depth offset.
+BODY_UNIFORMS = 7
 
 _MASK64 = (1 << 64) - 1
 #: :func:`pair_normal` salt of the per-(ego, pedestrian) detectability.
@@ -100,70 +123,156 @@ def image_uniforms(seed: int, sha256: str, ego_id: int, frame_id: int,
     )
 
 
-def detection_probability(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray,
-                          params: PerceptionParams) -> np.ndarray:
-    """Return the probability that each body is detected (see the module docstring)."""
-    visible = np.asarray(visible, dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        occ = np.clip(1.0 - visible / in_image, 0.0, 1.0)
-        trunc = np.clip(1.0 - in_image / full, 0.0, 1.0)
-    occ = np.nan_to_num(occ, nan=1.0)
-    trunc = np.nan_to_num(trunc, nan=1.0)
-    p = (params.p_detect_max * (1.0 - occ) ** params.occlusion_power
-         * (1.0 - trunc) ** params.truncation_power
-         * (1.0 - np.exp(-visible / params.pixel_scale)))
-    return np.where(visible >= params.min_pixels, p, 0.0)
+#: :func:`pair_normal` salt of the per-pedestrian body height.
+HEIGHT_SALT = 0x7A11_B0D7
 
 
-def detect(visible: np.ndarray, in_image: np.ndarray, full: np.ndarray, axis_cam: np.ndarray,
-           gt_heading: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray, u: np.ndarray,
-           bias: np.ndarray, params: PerceptionParams,
-           detectability: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray,
-                                                             np.ndarray]:
+def body_heights(seed: int, sha256: str, ped_id: np.ndarray,
+                 params: PerceptionParams) -> np.ndarray:
+    """Body height (m) float64 [P] of each pedestrian id: one per pedestrian, shared by every
+    ego and frame, ``body_height + body_height_sd * z`` clipped to ``body_height_range``."""
+    ped_id = np.asarray(ped_id)
+    z = pair_normal(seed, sha256, np.full(ped_id.shape, -1), ped_id, salt=HEIGHT_SALT)
+    lo, hi = params.body_height_range
+    return np.clip(params.body_height + params.body_height_sd * z, lo, hi)
+
+
+@dataclass(frozen=True, eq=False)
+class BodyViews:
+    """What the render shows the detector of each body row (pixels, continuous image
+    coordinates: pixel ``i`` covers ``[i, i + 1)``).
+
+    ``vis_box`` and ``full_box`` are ``(u0, v0, u1, v1)``: the box of the visible pixels (NaN
+    where none) and of the whole projected silhouette (may extend beyond the image).
+    """
+
+    visible: np.ndarray  # int [R] visible pixels
+    in_image: np.ndarray  # float64 [R] un-occluded silhouette area inside the image
+    full: np.ndarray  # float64 [R] un-occluded silhouette area in total
+    vis_box: np.ndarray  # float64 [R, 4]
+    full_box: np.ndarray  # float64 [R, 4]
+
+    def occlusion_truncation(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (occlusion, truncation) float64 [R] in [0, 1] (1 where undefined)."""
+        visible = np.asarray(self.visible, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            occ = np.clip(1.0 - visible / self.in_image, 0.0, 1.0)
+            trunc = np.clip(1.0 - self.in_image / self.full, 0.0, 1.0)
+        return np.nan_to_num(occ, nan=1.0), np.nan_to_num(trunc, nan=1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Detections:
+    """One row per body: ``detected``, and where detected the estimated ground position ``xy``
+    [R, 2], ``heading`` [R], ``score`` [R] and the estimated camera-frame ``depth`` [R]; plus the
+    duplicates (``dup_row`` [K] the body they duplicate, ``dup_xy`` [K, 2], ``dup_heading``,
+    ``dup_score``)."""
+
+    detected: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    score: np.ndarray
+    depth: np.ndarray
+    dup_row: np.ndarray
+    dup_xy: np.ndarray
+    dup_heading: np.ndarray
+    dup_score: np.ndarray
+
+
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+def detection_score(views: BodyViews, detectability: np.ndarray, z_frame: np.ndarray,
+                    params: PerceptionParams) -> np.ndarray:
+    """Return the confidence score float64 [R] in (0, 1) of each body (0 where no pixel).
+
+    ``detectability`` and ``z_frame`` are standard normals [R] (the pair's and the image's).
+    """
+    occ, trunc = views.occlusion_truncation()
+    h_vis = views.vis_box[:, 3] - views.vis_box[:, 1]
+    r = params.score_pair_share
+    noise = params.score_sigma * (math.sqrt(r) * np.asarray(detectability, np.float64)
+                                  + math.sqrt(1.0 - r) * np.asarray(z_frame, np.float64))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        size = np.log(np.maximum(h_vis, 1e-6) / params.score_ref_px)
+    logit = (params.score_bias + params.score_size * size - params.score_occlusion * occ
+             - params.score_truncation * trunc + noise)
+    score = 1.0 / (1.0 + np.exp(-logit))
+    return np.where(np.asarray(views.visible) > 0, np.nan_to_num(score, nan=0.0), 0.0)
+
+
+def estimate_depth(views: BodyViews, bias: np.ndarray, z_frame: np.ndarray,
+                   params: PerceptionParams) -> np.ndarray:
+    """Return the estimated camera-frame depth (m) float64 [R] of each body's centre from its
+    apparent size (see the module docstring); ``bias`` and ``z_frame`` are standard normals."""
+    h_vis = views.vis_box[:, 3] - views.vis_box[:, 1]
+    h_full = views.full_box[:, 3] - views.full_box[:, 1]
+    h = h_vis + params.amodal_completion * np.maximum(h_full - h_vis, 0.0)
+    h = np.maximum(np.nan_to_num(h, nan=1.0), 1.0)
+    size_depth = params.focal_px * params.prior_height / h + params.body_radius
+    pulled = size_depth + params.depth_shrink * (params.depth_center - size_depth)
+    sigma_frame = np.hypot(params.depth_jitter_rel, params.box_px_sigma / h)
+    noise = params.depth_pair_sigma * np.asarray(bias, np.float64) + sigma_frame * z_frame
+    return np.maximum(pulled * np.exp(noise), params.near_plane)
+
+
+def estimate_bearing_u(views: BodyViews, z: np.ndarray, params: PerceptionParams) -> np.ndarray:
+    """Return the image column float64 [R] of each body's estimated centre: the visible box
+    centre moved ``amodal_completion`` toward the whole silhouette's, plus pixel noise."""
+    u_vis = 0.5 * (views.vis_box[:, 0] + views.vis_box[:, 2])
+    u_full = 0.5 * (views.full_box[:, 0] + views.full_box[:, 2])
+    u = u_vis + params.amodal_completion * (u_full - u_vis)
+    return np.nan_to_num(u, nan=params.cx) + params.bearing_px_sigma * z
+
+
+def detect(views: BodyViews, gt_heading: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray,
+           u: np.ndarray, bias: np.ndarray, detectability: np.ndarray,
+           params: PerceptionParams) -> Detections:
     """Detect bodies (one row each) given their uniforms ``u`` [R, BODY_UNIFORMS].
 
-    ``axis_cam`` [R, 2] is the body's (depth, lateral) in its camera, ``cam_xy`` [R, 2] and
-    ``cam_yaw`` [R] that camera's pose, ``bias`` [R] the standard normal depth bias of the
-    (ego, pedestrian) pair (:func:`pair_normal`), ``detectability`` [R] the pair's standard
-    normal detectability (:func:`pair_normal` with :data:`DETECT_SALT`; without it every
-    image's detection is independent).  Returns ``(detected bool [R], xy [R, 2],
-    heading [R])`` (xy and heading are meaningful where detected).
+    ``cam_xy`` [R, 2] and ``cam_yaw`` [R] are the pose of the body's camera, ``bias`` and
+    ``detectability`` [R] the pair's standard normals (:func:`pair_normal` with salt 0 and
+    :data:`DETECT_SALT`).  See :class:`Detections` for what is returned.
     """
     u = np.asarray(u, dtype=np.float64).reshape(-1, BODY_UNIFORMS)
-    p = detection_probability(visible, in_image, full, params)
-    r = params.detect_pair_share
-    if detectability is not None and r > 0:
-        z_det = (math.sqrt(r) * np.asarray(detectability, dtype=np.float64)
-                 + math.sqrt(1.0 - r) * ndtri(np.clip(u[:, 0], 1e-12, 1.0 - 1e-12)))
-        detected = (z_det < ndtri(np.clip(p, 1e-300, 1.0))) & (p > 0)
-    else:
-        detected = u[:, 0] < p
-    depth = axis_cam[:, 0]
-    eps = np.clip(u[:, 1:4], 1e-12, 1.0 - 1e-12)
-    z = ndtri(eps)
-    sd_depth = params.depth_sigma0 + params.depth_sigma_rel * np.abs(depth)
-    sd_lat = params.lateral_sigma0 + params.lateral_sigma_rel * np.abs(depth)
-    w = params.depth_bias_share
-    depth_z = math.sqrt(w) * np.asarray(bias, dtype=np.float64) + math.sqrt(1.0 - w) * z[:, 0]
-    noisy = np.stack([depth + sd_depth * depth_z, axis_cam[:, 1] + sd_lat * z[:, 1]], axis=1)
-    noisy[:, 0] = np.maximum(noisy[:, 0], params.near_plane)
-    xy = to_world(noisy, cam_xy, cam_yaw)
-    heading = gt_heading + params.heading_sigma * z[:, 2]
+    z = ndtri(np.clip(u[:, :4], 1e-12, 1.0 - 1e-12))
+    score = detection_score(views, detectability, z[:, 0], params)
+    detected = ((score >= params.score_threshold)
+                & (np.asarray(views.visible) >= params.min_pixels))
+    depth = estimate_depth(views, bias, z[:, 1], params)
+    u_c = estimate_bearing_u(views, z[:, 2], params)
+    lateral = depth * (u_c - params.cx) / params.focal_px
+    xy = to_world(np.stack([depth, lateral], axis=1), cam_xy, cam_yaw)
+    heading = gt_heading + params.heading_sigma * z[:, 3]
     heading = heading + np.where(u[:, 4] < params.heading_flip_prob, math.pi, 0.0)
     heading = np.mod(heading + math.pi, 2.0 * math.pi) - math.pi
-    return detected, xy, heading
+    occ, _ = views.occlusion_truncation()
+    dup_score = score * params.duplicate_score_factor
+    dup = (detected & (u[:, 5] < params.duplicate_rate * occ)
+           & (dup_score >= params.score_threshold))
+    rows = np.nonzero(dup)[0]
+    d_depth = depth[rows] * (1.0 + params.duplicate_depth_rel * (2.0 * u[rows, 6] - 1.0))
+    # the duplicate box sits on the visible part only (no amodal completion)
+    u_vis = 0.5 * (views.vis_box[rows, 0] + views.vis_box[rows, 2])
+    d_xy = to_world(np.stack([d_depth, d_depth * (u_vis - params.cx) / params.focal_px], 1),
+                    cam_xy[rows], cam_yaw[rows])
+    return Detections(detected, xy, heading, score, depth, rows, d_xy.reshape(-1, 2),
+                      heading[rows], dup_score[rows])
 
 
 def false_positives(u_pair: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray,
-                    params: PerceptionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """False positives of images given their uniforms ``u_pair`` [Q, PAIR_UNIFORMS].
+                    params: PerceptionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                       np.ndarray]:
+    """Clutter false positives of images given their uniforms ``u_pair`` [Q, PAIR_UNIFORMS].
 
-    Returns ``(image index [F], xy [F, 2], heading [F])``, ordered by image then slot.
+    Returns ``(image index [F], xy [F, 2], heading [F], score [F])``, ordered by image then
+    slot.
     """
     u_pair = np.asarray(u_pair, dtype=np.float64).reshape(-1, PAIR_UNIFORMS)
     q = len(u_pair)
     if params.false_positive_rate <= 0 or q == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros(0)
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros(0)
     count = np.minimum(poisson.ppf(u_pair[:, 0], params.false_positive_rate), FP_SLOTS)
     count = count.astype(np.int64)
     slots = u_pair[:, 1:].reshape(q, FP_SLOTS, _FP_UNIFORMS)
@@ -174,4 +283,6 @@ def false_positives(u_pair: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray,
     lateral = depth * tan_half * (2.0 * s[:, 1] - 1.0)
     xy = to_world(np.stack([depth, lateral], axis=1), cam_xy[img], cam_yaw[img])
     heading = (2.0 * s[:, 2] - 1.0) * math.pi
-    return img.astype(np.int64), xy, heading
+    lo = params.score_threshold
+    score = lo + s[:, 3] * (params.false_positive_max_score - lo)
+    return img.astype(np.int64), xy.reshape(-1, 2), heading, score

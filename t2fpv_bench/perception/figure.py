@@ -26,6 +26,8 @@ from t2fpv_bench.perception import (
     scene_headings,
 )
 from t2fpv_bench.perception.camera import to_camera
+from t2fpv_bench.perception.detector import body_heights
+from t2fpv_bench.perception.identity import values_sha256
 from t2fpv_bench.perception.perceive import OBS_STEPS
 from t2fpv_bench.perception.render import render_view, silhouettes
 from t2fpv_bench.raw import RawTrajectories, natural_key
@@ -102,7 +104,8 @@ def render_scene(traj: RawTrajectories, ego_col: int, row: int, params: Percepti
     yaw = float(yaw_all[row, ego_col])
     others = traj.xy[row].copy()
     others[ego_col] = np.nan
-    view = render_view(cam, yaw, others, params)
+    view = render_view(cam, yaw, others, params,
+                       body_heights(seed, values_sha256(traj), traj.ped_ids, params))
     img_p = perceive_images(traj, np.array([ego_col]), np.array([row]), params, seed,
                             yaw=yaw_all)
     h, w = params.image_height, params.image_width
@@ -122,12 +125,14 @@ def render_scene(traj: RawTrajectories, ego_col: int, row: int, params: Percepti
             if fb is None:
                 continue
             box, colour, label = fb, (0, 0, 255), "FP"
+        label = f"{label} {img_p.det_score[k]:.2f}"
         cv2.rectangle(seg, box[:2], box[2:], colour, 1)
         cv2.putText(seg, label, (box[0], max(box[1] - 3, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                     colour, 1, cv2.LINE_AA)
         detections.append({
             "ped_id": int(traj.ped_ids[ped]) if ped >= 0 else None,
             "xy": [float(v) for v in img_p.det_xy[k]],
+            "score": float(img_p.det_score[k]),
             "box": list(box),
         })
     # the window whose last observed frame is this one

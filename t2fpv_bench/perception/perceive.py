@@ -17,6 +17,8 @@ from t2fpv_bench.perception.detector import (
     BODY_UNIFORMS,
     DETECT_SALT,
     PAIR_UNIFORMS,
+    BodyViews,
+    body_heights,
     detect,
     false_positives,
     image_uniforms,
@@ -48,10 +50,14 @@ class ImagePerception:
     body_visible: np.ndarray  # int32 [B]
     body_in_image: np.ndarray  # float64 [B]
     body_full: np.ndarray  # float64 [B]
+    body_vis_box: np.ndarray  # float64 [B, 4] (see BodyViews)
+    body_full_box: np.ndarray  # float64 [B, 4]
+    body_height: np.ndarray  # float64 [B] the body's true height (m)
     det_pair: np.ndarray  # int64 [D]
     det_ped: np.ndarray  # int64 [D]
     det_xy: np.ndarray  # float64 [D, 2]
     det_heading: np.ndarray  # float64 [D]
+    det_score: np.ndarray  # float64 [D]
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +77,8 @@ class WindowPerception:
     det_xy: np.ndarray  # float64 [D, 2]
     det_ped: np.ndarray  # int64 [D]
     det_heading: np.ndarray  # float64 [D]
+    det_score: np.ndarray  # float64 [D]
+    trk_score: np.ndarray  # float64 [M] track confidence (mean score of its detections)
 
 
 def scene_headings(traj: RawTrajectories, params: PerceptionParams) -> np.ndarray:
@@ -96,7 +104,9 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
     rkey = values_sha256(traj)
     q_total = len(pair_ego)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "bp", "bped", "bvis", "bin", "bfull", "dp", "dped", "dxy", "dhd")}
+        "bp", "bped", "bvis", "bin", "bfull", "bvb", "bfb", "bh", "dp", "dped", "dxy", "dhd",
+        "dsc")}
+    heights = body_heights(seed, rkey, traj.ped_ids, params)
     buf = np.zeros((params.image_height, params.image_width), dtype=np.uint16)
     for c0 in range(0, q_total, _CHUNK):
         qs = np.arange(c0, min(c0 + _CHUNK, q_total))
@@ -108,50 +118,59 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         cam_xy = xy[rw, eg]
         cam_yaw = yaw[rw, eg]
         axis = to_camera(xy[rw[lq], ped], cam_xy[lq], cam_yaw[lq])
-        sil = silhouettes(axis, params)
+        sil = silhouettes(axis, params, heights[ped])
         n_rows = len(lq)
         visible = np.zeros(n_rows, dtype=np.int64)
         in_image = np.zeros(n_rows)
         full = np.zeros(n_rows)
+        vis_box = np.full((n_rows, 4), np.nan)
         u_body = np.zeros((n_rows, BODY_UNIFORMS))
         u_pair = np.ones((len(qs), PAIR_UNIFORMS))  # u = 1: no false positive
         bounds = np.searchsorted(lq, np.arange(len(qs) + 1))
         drawn = sil.drawn
         for i in np.nonzero(cam_ok)[0]:
             a, b = bounds[i], bounds[i + 1]
-            u = image_uniforms(seed, rkey, traj.ped_ids[eg[i]], traj.frames[rw[i]],
-                               b - a)
+            u = image_uniforms(seed, rkey, traj.ped_ids[eg[i]], traj.frames[rw[i]], b - a)
             u_pair[i] = u[:PAIR_UNIFORMS]
             u_body[a:b] = u[PAIR_UNIFORMS:].reshape(b - a, BODY_UNIFORMS)
             rows = a + np.flatnonzero(drawn[a:b])
             if len(rows):
-                _, vis, inn, ful = rasterise(sil, rows, params, buf)
+                _, vis, inn, ful, vbox = rasterise(sil, rows, params, buf)
                 visible[rows] = vis
                 in_image[rows] = inn
                 full[rows] = ful
+                vis_box[rows] = vbox
+        views = BodyViews(visible, in_image, full, vis_box, sil.extent)
         bias = pair_normal(seed, rkey, traj.ped_ids[eg[lq]], traj.ped_ids[ped])
         latent = pair_normal(seed, rkey, traj.ped_ids[eg[lq]], traj.ped_ids[ped],
                              salt=DETECT_SALT)
-        found, dxy, dhd = detect(visible, in_image, full, axis, yaw[rw[lq], ped], cam_xy[lq],
-                                 cam_yaw[lq], u_body, bias, params, latent)
-        fp_q, fp_xy, fp_hd = false_positives(u_pair, cam_xy, cam_yaw, params)
+        det = detect(views, yaw[rw[lq], ped], cam_xy[lq], cam_yaw[lq], u_body, bias, latent,
+                     params)
+        found = det.detected
+        fp_q, fp_xy, fp_hd, fp_sc = false_positives(u_pair, cam_xy, cam_yaw, params)
         keep_fp = cam_ok[fp_q]
-        fp_q, fp_xy, fp_hd = fp_q[keep_fp], fp_xy[keep_fp], fp_hd[keep_fp]
+        fp_q, fp_xy, fp_hd, fp_sc = fp_q[keep_fp], fp_xy[keep_fp], fp_hd[keep_fp], fp_sc[keep_fp]
         parts["bp"].append(qs[lq[drawn]])
         parts["bped"].append(ped[drawn])
         parts["bvis"].append(visible[drawn].astype(np.int32))
         parts["bin"].append(in_image[drawn])
         parts["bfull"].append(full[drawn])
-        # detections of an image: true ones in column order, then its false positives
-        d_q = np.concatenate([lq[found], fp_q])
-        d_ped = np.concatenate([ped[found], np.full(len(fp_q), -1, dtype=np.int64)])
-        d_xy = np.concatenate([dxy[found], fp_xy]).reshape(-1, 2)
-        d_hd = np.concatenate([dhd[found], fp_hd])
+        parts["bvb"].append(vis_box[drawn])
+        parts["bfb"].append(sil.extent[drawn])
+        parts["bh"].append(heights[ped[drawn]])
+        # detections of an image: true ones in column order, their duplicates, then clutter
+        dq = lq[det.dup_row]
+        d_q = np.concatenate([lq[found], dq, fp_q])
+        d_ped = np.concatenate([ped[found], np.full(len(dq) + len(fp_q), -1, dtype=np.int64)])
+        d_xy = np.concatenate([det.xy[found], det.dup_xy, fp_xy]).reshape(-1, 2)
+        d_hd = np.concatenate([det.heading[found], det.dup_heading, fp_hd])
+        d_sc = np.concatenate([det.score[found], det.dup_score, fp_sc])
         o = np.argsort(d_q, kind="stable")
         parts["dp"].append(qs[d_q[o]])
         parts["dped"].append(d_ped[o])
         parts["dxy"].append(d_xy[o])
         parts["dhd"].append(d_hd[o])
+        parts["dsc"].append(d_sc[o])
 
     def cat(key: str, dtype: type, shape: tuple[int, ...] = ()) -> np.ndarray:
         if not parts[key]:
@@ -161,9 +180,10 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
     return ImagePerception(
         pair_ego, pair_row,
         cat("bp", np.int64), cat("bped", np.int64), cat("bvis", np.int32),
-        cat("bin", np.float64), cat("bfull", np.float64),
+        cat("bin", np.float64), cat("bfull", np.float64), cat("bvb", np.float64, (4,)),
+        cat("bfb", np.float64, (4,)), cat("bh", np.float64),
         cat("dp", np.int64), cat("dped", np.int64), cat("dxy", np.float64, (2,)),
-        cat("dhd", np.float64),
+        cat("dhd", np.float64), cat("dsc", np.float64),
     )
 
 
@@ -221,8 +241,9 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
     det_step = flat_ws % OBS_STEPS
     det_xy = img.det_xy[src]
     det_heading = img.det_heading[src]
+    det_score = img.det_score[src]
     trk = track_windows(det_window, det_step, det_xy, det_heading, len(windows),
-                        step_seconds(traj.name), params, OBS_STEPS)
+                        step_seconds(traj.name), params, OBS_STEPS, det_score=det_score)
     return WindowPerception(
         ego_heading=np.asarray(ego_heading, dtype=np.float64),
         vis_window=vis_window.astype(np.int64),
@@ -237,4 +258,6 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
         det_xy=det_xy,
         det_ped=img.det_ped[src],
         det_heading=det_heading,
+        det_score=det_score,
+        trk_score=trk.score,
     )

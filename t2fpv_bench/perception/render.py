@@ -1,7 +1,8 @@
 """Instance-segmentation render of the other pedestrians as seen from an ego camera.
 
 Every other pedestrian is a solid upright cylinder (a trimesh mesh built once per parameter
-set).  Its silhouette is the convex hull of its projected vertices; a body that crosses the
+set, scaled in height to each pedestrian's body height).  Its silhouette is the convex hull of
+its projected vertices; a body that crosses the
 camera's near plane is first clipped against it (the clipped solid is the convex hull of the
 vertices in front of the plane and the points where the mesh edges cross it), and a body whose
 footprint contains the camera is not drawn (the camera is inside it: back faces are culled, as
@@ -9,7 +10,8 @@ in any rasteriser).  Bodies are filled far to near with ``cv2.fillConvexPoly`` (
 algorithm, sub-pixel precise), so the nearest wins.  Per body the render returns its visible
 pixel count, the area of its un-occluded silhouette inside the image and the area of the whole
 un-occluded silhouette (inside the image or not), from which the detector derives occlusion and
-truncation at the image border.  No static scene occluders are modelled.
+truncation at the image border, and on request the box of its visible pixels; the silhouettes
+carry the box of the whole projected body (``extent``).  No static scene occluders are modelled.
 """
 
 from __future__ import annotations
@@ -59,7 +61,9 @@ class Silhouettes:
     ``drawn`` is False for bodies that cannot appear (behind the near plane, outside the
     horizontal FOV, or containing the camera); ``distance`` is the camera-to-axis ground
     distance (draw order); ``bbox`` int64 [R, 4] the (x0, y0, x1, y1) pixel bounds (inclusive,
-    clipped to the image) of each drawn body.
+    clipped to the image) of each drawn body; ``extent`` float64 [R, 4] the (u0, v0, u1, v1)
+    box of the whole projected body in continuous image coordinates (pixel ``i`` covers
+    ``[i, i + 1)``; not clipped to the image; NaN where not drawn).
     """
 
     points: np.ndarray  # float32 [R, V, 2]
@@ -67,6 +71,7 @@ class Silhouettes:
     drawn: np.ndarray  # bool [R]
     distance: np.ndarray  # float64 [R]
     bbox: np.ndarray  # int64 [R, 4]
+    extent: np.ndarray  # float64 [R, 4]
 
     def of(self, r: int) -> np.ndarray:
         """Return the point set of body ``r`` (float32 [n, 2])."""
@@ -84,9 +89,11 @@ def _to_fixed(pts_cam: np.ndarray, params: PerceptionParams) -> np.ndarray:
     return np.round(pts).astype(np.float32)
 
 
-def silhouettes(axis_cam: np.ndarray, params: PerceptionParams) -> Silhouettes:
+def silhouettes(axis_cam: np.ndarray, params: PerceptionParams,
+                heights: np.ndarray | None = None) -> Silhouettes:
     """Project bodies standing at camera-frame ground points ``axis_cam`` [R, 2] (depth,
-    lateral), with near-plane clipping, vectorised over bodies."""
+    lateral), ``heights`` [R] metres tall (default ``params.body_height``), with near-plane
+    clipping, vectorised over bodies."""
     axis_cam = np.asarray(axis_cam, dtype=np.float64).reshape(-1, 2)
     model = body_model(params)
     verts, edges = model.vertices, model.edges
@@ -104,14 +111,17 @@ def silhouettes(axis_cam: np.ndarray, params: PerceptionParams) -> Silhouettes:
     n = len(axis_cam)
     points = np.zeros((n, nv, 2), dtype=np.float32)
     bbox = np.zeros((n, 4), dtype=np.int64)
+    extent = np.full((n, 4), np.nan)
     idx = np.nonzero(drawn)[0]
     clipped: dict[int, np.ndarray] = {}
     if len(idx) == 0:
-        return Silhouettes(points, clipped, drawn, dist, bbox)
+        return Silhouettes(points, clipped, drawn, dist, bbox, extent)
+    scale = np.ones(len(idx)) if heights is None else (
+        np.broadcast_to(np.asarray(heights, dtype=np.float64), (n,))[idx] / params.body_height)
     pc = np.empty((len(idx), nv, 3))
     pc[..., 0] = depth[idx, None] + verts[None, :, 0]
     pc[..., 1] = lat[idx, None] + verts[None, :, 1]
-    pc[..., 2] = verts[None, :, 2]
+    pc[..., 2] = verts[None, :, 2] * scale[:, None]
     front = pc[..., 0] >= params.near_plane
     whole = front.all(axis=1)
     points[idx[whole]] = _to_fixed(pc[whole], params)
@@ -136,13 +146,17 @@ def silhouettes(axis_cam: np.ndarray, params: PerceptionParams) -> Silhouettes:
         clipped[int(idx[j])] = pts
         lo[j], hi[j] = pts.min(axis=0), pts.max(axis=0)
     w, h = params.image_width, params.image_height
+    # fixed point p encodes the continuous coordinate p / 16 + 0.5 (see _to_fixed)
+    extent[idx, :2] = lo / _SCALE + 0.5
+    extent[idx, 2:] = hi / _SCALE + 0.5
+    extent[~drawn] = np.nan
     lo = np.floor(lo / _SCALE) - 1  # one pixel of margin for the rasteriser's edge rule
     hi = np.ceil(hi / _SCALE) + 1
     bbox[idx, 0] = np.clip(lo[:, 0], 0, w - 1)
     bbox[idx, 1] = np.clip(lo[:, 1], 0, h - 1)
     bbox[idx, 2] = np.clip(hi[:, 0], 0, w - 1)
     bbox[idx, 3] = np.clip(hi[:, 1], 0, h - 1)
-    return Silhouettes(points, clipped, drawn, dist, bbox)
+    return Silhouettes(points, clipped, drawn, dist, bbox, extent)
 
 
 def _image_rect(params: PerceptionParams) -> np.ndarray:
@@ -154,15 +168,16 @@ def _image_rect(params: PerceptionParams) -> np.ndarray:
 def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
               image: np.ndarray | None = None,
               values: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray,
-                                                         np.ndarray, np.ndarray]:
+                                                         np.ndarray, np.ndarray, np.ndarray]:
     """Draw the bodies ``rows`` (indices into ``sil``, all drawable) far to near into one image.
 
-    Returns ``(labels, visible, in_image, full)``: ``labels`` uint16 [H, W] with 0 = background
-    and ``values[i]`` (distinct, 1 .. 65535; default ``i + 1``) = body ``rows[i]``; ``visible``
-    int64 [len(rows)] pixel counts; ``in_image``
-    and ``full`` float64 areas (pixels) of the un-occluded silhouettes inside the image and in
-    total.  With a reusable all-zero uint16 ``image`` buffer, the buffer is left all zero again
-    and ``labels`` is None.
+    Returns ``(labels, visible, in_image, full, vis_box)``: ``labels`` uint16 [H, W] with 0 =
+    background and ``values[i]`` (distinct, 1 .. 65535; default ``i + 1``) = body ``rows[i]``;
+    ``visible`` int64 [len(rows)] pixel counts; ``in_image`` and ``full`` float64 areas
+    (pixels) of the un-occluded silhouettes inside the image and in total; ``vis_box`` float64
+    [len(rows), 4] the (u0, v0, u1, v1) box of each body's visible pixels in continuous image
+    coordinates (pixel ``i`` covers ``[i, i + 1)``; NaN where none).  With a reusable all-zero
+    uint16 ``image`` buffer, the buffer is left all zero again and ``labels`` is None.
     """
     shape = (params.image_height, params.image_width)
     reuse = image is not None
@@ -173,7 +188,8 @@ def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
     in_image = np.zeros(m)
     full = np.zeros(m)
     if m == 0:
-        return (None if reuse else image), np.zeros(0, dtype=np.int64), in_image, full
+        return ((None if reuse else image), np.zeros(0, dtype=np.int64), in_image, full,
+                np.zeros((0, 4)))
     rect = _image_rect(params)
     vals = np.arange(1, m + 1) if values is None else np.asarray(values, dtype=np.int64)
     order = np.argsort(-sil.distance[rows], kind="stable")
@@ -189,37 +205,49 @@ def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
     top = int(vals.max()) + 1
     hist = cv2.calcHist([roi], [0], None, [top], [0, top]).ravel()
     visible = hist[vals].astype(np.int64)
+    vis_box = np.full((m, 4), np.nan)
+    for i in np.nonzero(visible)[0]:
+        bx0, by0, bx1, by1 = bb[i]
+        mask = image[by0:by1 + 1, bx0:bx1 + 1] == vals[i]
+        ys = np.flatnonzero(mask.any(axis=1))
+        xs = np.flatnonzero(mask.any(axis=0))
+        vis_box[i] = (bx0 + xs[0], by0 + ys[0], bx0 + xs[-1] + 1, by0 + ys[-1] + 1)
     area = _SCALE * _SCALE
     if reuse:
         roi.fill(0)
-        return None, visible, in_image / area, full / area
-    return image, visible, in_image / area, full / area
+        return None, visible, in_image / area, full / area, vis_box
+    return image, visible, in_image / area, full / area, vis_box
 
 
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     """One ego view.  ``ids`` int32 [H, W]: index into the bodies passed, -1 background;
     ``visible`` int32 [N] pixel counts; ``in_image`` / ``full`` float64 [N] un-occluded
-    silhouette areas inside the image / in total (pixels; 0 where not drawn)."""
+    silhouette areas inside the image / in total (pixels; 0 where not drawn); ``vis_box`` /
+    ``extent`` float64 [N, 4] the boxes of the visible pixels / of the whole projected body
+    (see :func:`rasterise` and :class:`Silhouettes`; NaN where none)."""
 
     ids: np.ndarray
     visible: np.ndarray
     in_image: np.ndarray
     full: np.ndarray
+    vis_box: np.ndarray
+    extent: np.ndarray
 
 
 def render_view(cam_xy: np.ndarray, yaw: float, others_xy: np.ndarray,
-                params: PerceptionParams) -> RenderResult:
-    """Render the bodies standing at world points ``others_xy`` [N, 2] (NaN rows: absent) from a
-    camera at ``cam_xy`` [2] with heading ``yaw``."""
+                params: PerceptionParams, heights: np.ndarray | None = None) -> RenderResult:
+    """Render the bodies standing at world points ``others_xy`` [N, 2] (NaN rows: absent),
+    ``heights`` [N] metres tall (default ``params.body_height``), from a camera at ``cam_xy``
+    [2] with heading ``yaw``."""
     others_xy = np.asarray(others_xy, dtype=np.float64).reshape(-1, 2)
     n = len(others_xy)
     axis = to_camera(others_xy, np.asarray(cam_xy, dtype=np.float64), float(yaw))
-    sil = silhouettes(np.nan_to_num(axis, nan=-1e9), params)
+    sil = silhouettes(np.nan_to_num(axis, nan=-1e9), params, heights)
     rows = np.nonzero(sil.drawn)[0]
     if n >= 65535:
         raise ValueError(f"render_view draws at most 65534 bodies, got {n}")
-    labels, vis, in_img, full = rasterise(sil, rows, params, values=rows + 1)
+    labels, vis, in_img, full, vbox = rasterise(sil, rows, params, values=rows + 1)
     ids = labels.astype(np.int32)
     ids -= 1
     visible = np.zeros(n, dtype=np.int32)
@@ -228,4 +256,6 @@ def render_view(cam_xy: np.ndarray, yaw: float, others_xy: np.ndarray,
     in_image[rows] = in_img
     full_a = np.zeros(n)
     full_a[rows] = full
-    return RenderResult(ids, visible, in_image, full_a)
+    vis_box = np.full((n, 4), np.nan)
+    vis_box[rows] = vbox
+    return RenderResult(ids, visible, in_image, full_a, vis_box, sil.extent)

@@ -9,11 +9,13 @@ predicted position and the detections; pairs below ``iou_threshold`` are never m
 the candidate pairs of a window form no conflict (every track and detection has at most one
 candidate) the assignment is read off directly, which is what the Hungarian method returns.
 
-Life cycle (after SORT / AB3DMOT): an unmatched detection starts a track at its position with
-zero velocity; a track unmatched for more than ``max_age`` consecutive steps is deleted; a track
-is kept in the output when it was matched at least ``min_hits`` times.  A track's output point
-at a step is its posterior state where it was matched to a detection at that step, NaN
-elsewhere; its heading there is the matched detection's heading.
+Life cycle (after SORT / AB3DMOT, score-aware): an unmatched detection with a score of at least
+``birth_score`` starts a track at its position with zero velocity (lower-score detections only
+extend existing tracks); a track unmatched for more than ``max_age`` consecutive steps is
+deleted; a track is kept in the output when it was matched at least ``min_hits`` times.  A
+track's output point at a step is its posterior state where it was matched to a detection at
+that step, NaN elsewhere; its heading there is the matched detection's heading.  A track's
+confidence (``score``, for AMOTA) is the mean score of the detections it was matched to.
 """
 
 from __future__ import annotations
@@ -89,6 +91,7 @@ class Tracks:
     track_id: np.ndarray  # int64 [M]
     xy: np.ndarray  # float64 [M, S, 2], NaN where no point
     heading: np.ndarray  # float64 [M, S], NaN where no point
+    score: np.ndarray  # float64 [M] track confidence
 
 
 def bev_iou(a: np.ndarray, b: np.ndarray, size: float) -> np.ndarray:
@@ -156,22 +159,27 @@ def _assign(pair_trk: np.ndarray, pair_det: np.ndarray, iou: np.ndarray, pair_wi
 
 def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarray,
                   det_heading: np.ndarray, n_windows: int, dt: float,
-                  params: PerceptionParams, n_steps: int = 8) -> Tracks:
+                  params: PerceptionParams, n_steps: int = 8,
+                  det_score: np.ndarray | None = None) -> Tracks:
     """Track the detections of every window independently over ``n_steps`` steps.
 
-    Detections are rows ``(det_window, det_step, det_xy [D, 2], det_heading)``; ``dt`` is the
-    seconds per step.  Returns the confirmed tracks, ordered by window then track id.
+    Detections are rows ``(det_window, det_step, det_xy [D, 2], det_heading, det_score)``
+    (scores default to 1); ``dt`` is the seconds per step.  Returns the confirmed tracks,
+    ordered by window then track id.
     """
     det_window = np.asarray(det_window, dtype=np.int64)
     det_step = np.asarray(det_step, dtype=np.int64)
     det_xy = np.asarray(det_xy, dtype=np.float64).reshape(-1, 2)
     det_heading = np.asarray(det_heading, dtype=np.float64)
+    det_score = (np.ones(len(det_window)) if det_score is None
+                 else np.asarray(det_score, dtype=np.float64))
     model = kalman_model(dt, params)
     nmax = len(det_window)
     win = np.zeros(nmax, dtype=np.int64)
     x = np.zeros((nmax, 4))
     P = np.zeros((nmax, 4, 4))
     hits = np.zeros(nmax, dtype=np.int64)
+    score_sum = np.zeros(nmax)
     miss = np.zeros(nmax, dtype=np.int64)
     alive = np.zeros(nmax, dtype=bool)
     out_xy = np.full((nmax, n_steps, 2), np.nan)
@@ -205,6 +213,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
             z = det_xy[matched_d]
             x[matched_t], P[matched_t] = kf_update(x[matched_t], P[matched_t], z, model)
             hits[matched_t] += 1
+            score_sum[matched_t] += det_score[matched_d]
             out_xy[matched_t, k] = x[matched_t][:, [0, 2]]
             out_hd[matched_t, k] = det_heading[matched_d]
         miss[live] += 1
@@ -212,7 +221,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
         alive[live[miss[live] > params.max_age]] = False
         # births from unmatched detections
         used[matched_d] = True
-        new_d = dets[~used[dets]]
+        new_d = dets[~used[dets] & (det_score[dets] >= params.birth_score)]
         nb = len(new_d)
         if nb:
             sl = slice(n_tracks, n_tracks + nb)
@@ -222,6 +231,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
             x[sl, 2] = det_xy[new_d, 1]
             P[sl] = model.P0
             hits[sl] = 1
+            score_sum[sl] = det_score[new_d]
             miss[sl] = 0
             alive[sl] = True
             out_xy[sl, k] = det_xy[new_d]
@@ -235,4 +245,5 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
     tid = np.empty(n_tracks, dtype=np.int64)
     tid[by_win] = np.arange(n_tracks) - first
     keep = by_win[hits[by_win] >= params.min_hits]
-    return Tracks(win[keep].copy(), tid[keep], out_xy[keep], out_hd[keep])
+    return Tracks(win[keep].copy(), tid[keep], out_xy[keep], out_hd[keep],
+                  score_sum[keep] / np.maximum(hits[keep], 1))

@@ -14,11 +14,16 @@ from t2fpv_bench.perception import PerceptionParams, perceive_images, perceive_w
 from t2fpv_bench.perception.camera import headings, project, to_camera, to_world
 from t2fpv_bench.perception.detector import (
     BODY_UNIFORMS,
+    BodyViews,
+    body_heights,
     detect,
-    detection_probability,
+    detection_score,
+    estimate_bearing_u,
+    estimate_depth,
     image_uniforms,
     pair_normal,
 )
+from t2fpv_bench.perception.identity import values_sha256
 from t2fpv_bench.perception.params import step_seconds
 from t2fpv_bench.perception.render import render_view
 from t2fpv_bench.perception.tracker import kalman_model, kf_predict, kf_update, track_windows
@@ -151,16 +156,149 @@ def test_truncation_at_the_image_border() -> None:
 # --- detector ---------------------------------------------------------------------------
 
 
-def test_detection_probability_falls_with_occlusion_truncation_and_size() -> None:
-    p = detection_probability(
-        np.array([5000, 2500, 2500, 150, 10]),
-        np.array([5000, 5000, 2500, 150, 10]),
-        np.array([5000, 5000, 5000, 150, 10]),
-        P,
+#: No noise, no pull toward the training depth: the pure geometry of the size cue.
+EXACT = dataclasses.replace(P, depth_pair_sigma=0.0, depth_jitter_rel=0.0, box_px_sigma=0.0,
+                            bearing_px_sigma=0.0, depth_shrink=0.0)
+
+
+def views_of(*bodies: tuple[float, float], heights=None, params: PerceptionParams = P):
+    """BodyViews of bodies at camera-frame (depth, lateral) points, as the detector sees them."""
+    xy = np.array([[d, -lat] for d, lat in bodies], dtype=np.float64)
+    r = render_view(np.zeros(2), 0.0, xy, params, heights)
+    return BodyViews(r.visible, r.in_image, r.full, r.vis_box, r.extent)
+
+
+def exact_depth(*bodies, heights=None, params: PerceptionParams = EXACT) -> np.ndarray:
+    zero = np.zeros(len(bodies))
+    return estimate_depth(views_of(*bodies, heights=heights, params=params), zero, zero, params)
+
+
+def test_a_taller_person_looks_closer_and_a_shorter_one_farther() -> None:
+    d = exact_depth((8.0, 0.0), (8.0, 3.0), (8.0, -3.0), heights=np.array([1.70, 1.90, 1.50]))
+    assert d[0] == pytest.approx(8.0, rel=0.03)  # the prior height: about right
+    assert d[1] < 8.0 * 0.92  # 1.90 m tall: depth underestimated by about 1.7 / 1.9
+    assert d[2] > 8.0 * 1.08  # 1.50 m: overestimated
+    # the same for every ego: one height per pedestrian, shared by all egos and frames
+    h = body_heights(0, "ab" * 32, np.arange(4000), P)
+    assert h.mean() == pytest.approx(P.body_height, abs=0.01)
+    assert h.std() == pytest.approx(P.body_height_sd, abs=0.01)
+    assert h.min() >= P.body_height_range[0] and h.max() <= P.body_height_range[1]
+    traj = crowd()
+    img = perceive_images(traj, np.arange(12), np.full(12, 5), P, seed=0)
+    hts = body_heights(0, values_sha256(traj), traj.ped_ids, P)
+    np.testing.assert_array_equal(img.body_height, hts[img.body_ped])
+
+
+def test_a_truncated_body_looks_farther_the_close_range_bias() -> None:
+    # feet leave the image below about 1.6 * 360 / 240 = 2.4 m
+    near, mid = views_of((1.8, 0.0)), views_of((5.0, 0.0))
+    assert near.occlusion_truncation()[1][0] > 0.1 and mid.occlusion_truncation()[1][0] < 0.01
+    d_near, d_mid = exact_depth((1.8, 0.0)), exact_depth((5.0, 0.0))
+    assert d_near[0] > 1.8 * 1.1  # box shrunk by the image border: too far
+    assert d_mid[0] == pytest.approx(5.0, rel=0.03)
+    # without amodal completion the bias is larger
+    raw = exact_depth((1.8, 0.0), params=dataclasses.replace(EXACT, amodal_completion=0.0))
+    assert raw[0] > d_near[0]
+
+
+def test_an_occluded_body_gets_a_box_centre_shifted_to_its_visible_part() -> None:
+    # the right half of the far body is hidden behind a near one
+    v = views_of((4.0, 0.25), (10.0, 0.0), params=EXACT)
+    alone = views_of((10.0, 0.0), params=EXACT)
+    assert v.occlusion_truncation()[0][1] > 0.2
+    zero = np.zeros(2)
+    u = estimate_bearing_u(v, zero, EXACT)[1]
+    u_alone = estimate_bearing_u(alone, np.zeros(1), EXACT)[0]
+    assert u < u_alone - 1.0  # toward the visible (left) part
+    assert u > v.vis_box[1, 0]  # but still on the body
+
+
+def test_depth_is_pulled_toward_the_training_depth() -> None:
+    params = dataclasses.replace(EXACT, depth_shrink=0.05, depth_center=7.0)
+    d = exact_depth((3.0, 0.0), (15.0, 3.0), params=params)
+    assert d[0] > 3.0 + 0.1 and d[1] < 15.0 - 0.2  # near too far, far too near
+    plain = exact_depth((3.0, 0.0), (15.0, 3.0))
+    np.testing.assert_allclose(d - plain, 0.05 * (7.0 - plain))
+
+
+def test_bearing_error_stays_small_off_axis_depth_error_lies_along_the_ray() -> None:
+    params = dataclasses.replace(P, false_positive_rate=0.0, duplicate_rate=0.0)
+    n = 400
+    truth = np.array([8.0, 5.0])  # about 32 degrees off-axis (camera looks along +x)
+    xy = np.zeros((n, 2, 2))
+    xy[:, 1] = truth
+    xy[:, 0, 0] = np.arange(n) * 1e-6  # standing still (distinct frames only)
+    img = perceive_images(make_traj(xy), np.zeros(n, int), np.arange(n), params, seed=1)
+    assert (img.det_ped == 1).sum() > 0.9 * n
+    err = img.det_xy[img.det_ped == 1] - truth
+    ray = truth / np.linalg.norm(truth)
+    along = err @ ray
+    across = err @ np.array([-ray[1], ray[0]])
+    assert np.abs(across).std() < 0.08  # a few pixels of bearing noise at 9.4 m
+    assert along.std() > 3.0 * across.std()
+
+
+def test_depth_error_has_a_pair_share_and_a_per_frame_jitter_share() -> None:
+    n = 60
+    xy = np.zeros((n, 2, 2))
+    xy[:, 1] = [8.0, 0.0]
+    xy[:, 0, 0] = np.arange(n) * 1e-6
+    traj = make_traj(xy)
+    quiet = dataclasses.replace(P, false_positive_rate=0.0, duplicate_rate=0.0,
+                                depth_jitter_rel=0.0, box_px_sigma=0.0, bearing_px_sigma=0.0)
+    img = perceive_images(traj, np.zeros(n, int), np.arange(n), quiet, seed=1)
+    np.testing.assert_allclose(img.det_xy, np.broadcast_to(img.det_xy[0], img.det_xy.shape),
+                               atol=1e-4)  # only the pair's offset: the same every frame
+    noisy = perceive_images(traj, np.zeros(n, int), np.arange(n),
+                            dataclasses.replace(quiet, depth_jitter_rel=0.04), seed=1)
+    assert noisy.det_xy[:, 0].std() > 0.15  # 4 % of 8 m per frame
+    z = pair_normal(0, "ab" * 32, np.repeat(np.arange(200), 200), np.tile(np.arange(200), 200))
+    assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
+    np.testing.assert_array_equal(
+        pair_normal(0, "ab" * 32, np.array([3, 9]), np.array([4, 1])),
+        pair_normal(0, "ab" * 32, np.array([9, 3]), np.array([1, 4]))[::-1],
     )
-    assert p[0] > p[1] and p[0] > p[2] and p[0] > p[3]
-    assert p[4] == 0.0
-    assert p[0] == pytest.approx(P.p_detect_max, abs=1e-3)
+
+
+def test_score_falls_with_occlusion_truncation_and_size() -> None:
+    v = views_of((5.0, 0.0), (20.0, 0.0), (5.0, 5.0 * math.tan(P.hfov / 2)))
+    hidden = views_of((4.0, 0.3), (8.0, 0.0))
+    zero = np.zeros(3)
+    s = detection_score(v, zero, zero, P)
+    assert s[0] > s[1] and s[0] > s[2]  # small and truncated bodies score lower
+    s_occ = detection_score(hidden, zero[:2], zero[:2], P)
+    assert s_occ[1] < detection_score(views_of((8.0, 0.0)), zero[:1], zero[:1], P)[0]
+    assert s[0] > 0.9  # a clear 5 m body: a confident detection
+
+
+def test_detectability_correlates_misses_of_a_pair() -> None:
+    pairs, frames = 300, 8
+    rows = pairs * frames
+    v = views_of((16.0, 0.0))
+    rep = BodyViews(*(np.repeat(a, rows, axis=0) for a in
+                      (v.visible, v.in_image, v.full, v.vis_box, v.full_box)))
+    u = np.random.default_rng(0).random((rows, BODY_UNIFORMS))
+    d = np.repeat(np.random.default_rng(1).standard_normal(pairs), frames)
+    zeros = np.zeros(rows)
+    hits = {}
+    for share in (0.0, 1.0):
+        params = dataclasses.replace(P, score_pair_share=share, score_bias=-1.0)
+        det = detect(rep, zeros, np.zeros((rows, 2)), zeros, u, zeros, d, params)
+        hits[share] = det.detected.reshape(pairs, frames).sum(axis=1)
+        assert 0.2 < det.detected.mean() < 0.8
+    assert set(np.unique(hits[1.0])) <= {0, frames}  # all or nothing per pair
+    assert 0 < hits[0.0].var() < 0.5 * hits[1.0].var()
+
+
+def test_false_positives_are_low_score_and_duplicates_come_from_occlusion() -> None:
+    params = dataclasses.replace(P, false_positive_rate=2.0, duplicate_rate=1.0)
+    traj = crowd()
+    ego, row = np.meshgrid(np.arange(12), np.arange(14))
+    img = perceive_images(traj, ego.ravel(), row.ravel(), params, seed=0)
+    fp = img.det_ped < 0
+    assert fp.sum() > 100
+    assert img.det_score[fp].mean() < img.det_score[~fp].mean() - 0.3
+    assert (img.det_score >= params.score_threshold).all()
 
 
 def test_image_randomness_depends_only_on_its_key() -> None:
@@ -197,69 +335,6 @@ def test_detections_do_not_depend_on_which_images_are_asked_or_their_order() -> 
         np.testing.assert_array_equal(full.det_xy[a], part.det_xy[b])
     other_seed = perceive_images(traj, ego, row, P, seed=8)
     assert not np.array_equal(full.det_xy, other_seed.det_xy)
-
-
-def test_depth_error_grows_with_distance_and_lateral_error_stays_small() -> None:
-    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=0.0,
-                                 p_detect_max=0.95, detect_pair_share=0.0)
-    n = 400
-    errs = {}
-    for d in (4.0, 16.0):
-        xy = np.zeros((n, 2, 2))
-        xy[:, 1] = [d, 0.0]  # a body d metres ahead of a camera looking along +x
-        xy[:, 0, 0] = np.arange(n) * 1e-6  # standing still (distinct frames only)
-        traj = make_traj(xy)
-        img = perceive_images(traj, np.zeros(n, int), np.arange(n), params, seed=1)
-        err = img.det_xy - [d, 0.0]
-        errs[d] = err.std(axis=0)
-        assert len(img.det_pair) > 0.8 * n
-    assert errs[16.0][0] > 2.5 * errs[4.0][0]  # depth (x) error grows with distance
-    assert errs[16.0][1] < 0.5 * errs[16.0][0]  # lateral error much smaller than depth error
-
-
-def test_detectability_correlates_misses_of_a_pair_and_keeps_the_recall() -> None:
-    pairs, frames = 400, 8
-    rows = pairs * frames
-    big = np.full(rows, 5000.0)
-    axis = np.tile([[6.0, 0.0]], (rows, 1))
-    zeros = np.zeros(rows)
-    u = np.random.default_rng(0).random((rows, BODY_UNIFORMS))
-    d = np.repeat(np.random.default_rng(1).standard_normal(pairs), frames)
-    p = detection_probability(big, big, big, P)[0]
-    hits = {}
-    for share in (0.0, 0.6, 1.0):
-        params = dataclasses.replace(P, detect_pair_share=share)
-        found, _, _ = detect(big, big, big, axis, zeros, np.zeros((rows, 2)), zeros, u, zeros,
-                             params, d)
-        hits[share] = found.reshape(pairs, frames).sum(axis=1)
-        assert found.mean() == pytest.approx(p, abs=0.05)  # the same recall per image
-    assert set(np.unique(hits[1.0])) <= {0, frames}  # all or nothing per pair
-    assert hits[0.6].var() > 2.0 * hits[0.0].var()  # more dispersed than independent frames
-    np.testing.assert_array_equal(  # without the latent every image is independent
-        detect(big, big, big, axis, zeros, np.zeros((rows, 2)), zeros, u, zeros, P)[0],
-        u[:, 0] < p)
-
-
-def test_depth_bias_is_kept_per_ego_and_pedestrian() -> None:
-    z = pair_normal(0, "ab" * 32, np.repeat(np.arange(200), 200), np.tile(np.arange(200), 200))
-    assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
-    np.testing.assert_array_equal(
-        pair_normal(0, "ab" * 32, np.array([3, 9]), np.array([4, 1])),
-        pair_normal(0, "ab" * 32, np.array([9, 3]), np.array([1, 4]))[::-1],
-    )
-    assert pair_normal(1, "ab" * 32, np.array([3]), np.array([4])) != pair_normal(
-        0, "ab" * 32, np.array([3]), np.array([4]))
-    # with all of the depth variance in the bias, one ego sees one pedestrian at a fixed offset
-    params = dataclasses.replace(P, false_positive_rate=0.0, depth_bias_share=1.0,
-                                 lateral_sigma0=0.0, lateral_sigma_rel=0.0,
-                                 detect_pair_share=0.0)
-    n = 50
-    xy = np.zeros((n, 2, 2))
-    xy[:, 1] = [8.0, 0.0]
-    img = perceive_images(make_traj(xy), np.zeros(n, int), np.arange(n), params, seed=1)
-    assert len(img.det_pair) > 20
-    np.testing.assert_allclose(img.det_xy, np.broadcast_to(img.det_xy[0], img.det_xy.shape),
-                               atol=1e-9)
 
 
 # --- tracker ----------------------------------------------------------------------------
@@ -339,6 +414,19 @@ def test_track_points_only_where_matched_and_death_after_max_age() -> None:
     np.testing.assert_array_equal(~np.isnan(trk.xy[0, :, 0]), [1, 1, 1, 0, 1, 1, 0, 0])
 
 
+def test_low_score_detections_extend_tracks_but_start_none() -> None:
+    steps = np.arange(8)
+    xy = np.stack([0.4 * steps, np.zeros(8)], axis=1)
+    low = np.full(8, 0.2)
+    trk = track_windows(np.zeros(8, int), steps, xy, np.zeros(8), 1, 0.4, P, det_score=low)
+    assert len(trk.window) == 0  # below birth_score: never starts a track
+    mixed = low.copy()
+    mixed[0] = 0.9
+    trk = track_windows(np.zeros(8, int), steps, xy, np.zeros(8), 1, 0.4, P, det_score=mixed)
+    assert len(trk.window) == 1 and not np.isnan(trk.xy[0, :, 0]).any()
+    assert trk.score[0] == pytest.approx(mixed.mean())
+
+
 def test_crossing_candidates_are_resolved_by_max_iou() -> None:
     # two tracks close together; the Hungarian must pick the better overall pairing
     win = np.zeros(6, int)
@@ -357,6 +445,7 @@ def test_perceive_windows_shapes_dedupe_and_visibility() -> None:
     traj = crowd()
     windows = np.array([[0, 0], [0, 2], [4, 1], [3, 6]], dtype=np.int64)
     out = perceive_windows(traj, windows, P, seed=0)
+    hts = body_heights(0, values_sha256(traj), traj.ped_ids, P)
     assert out.ego_heading.shape == (4, 8)
     assert out.vis_pixels.shape == (len(out.vis_window), 8)
     assert out.trk_xy.shape == (len(out.trk_window), 8, 2)
@@ -369,7 +458,7 @@ def test_perceive_windows_shapes_dedupe_and_visibility() -> None:
             row = start + k
             others = traj.xy[row].copy()
             others[ego] = np.nan
-            r = render_view(traj.xy[row, ego], out.ego_heading[w, k], others, P)
+            r = render_view(traj.xy[row, ego], out.ego_heading[w, k], others, P, hts)
             assert out.vis_pixels[v, k] == r.visible[p]
     # windows 0 and 1 share frames 2..7: same detections there
     a = (out.det_window == 0) & (out.det_step >= 2)
