@@ -7,7 +7,8 @@ import json
 from typing import Any
 
 _COLUMNS = ("num_ego", "num_dets", "dets_per_ego", "det_hist_ade", "fpv_error_rate")
-_TRACKING = ("mota", "motp", "idf1", "id_switches")
+_TRACKING = ("mota", "motp", "idf1", "id_switches", "ap_2d", "ap_bev", "amota", "amotp",
+             "wrong_identity_share")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +29,7 @@ def _fmt(value: Any) -> str:
 
 def card_table(stats: dict[str, Any], source: str) -> str:
     """Return the human-readable card: our values per fold/split, paper Table IV beside test."""
-    from t2fpv_bench.dataset.card import PAPER_TABLE_IV
+    from t2fpv_bench.dataset.card import PAPER_TABLE_II, PAPER_TABLE_IV
     from t2fpv_bench.raw import FOLDS, SPLITS
 
     cols = list(_COLUMNS) + (list(_TRACKING) if source == "sim" else [])
@@ -44,7 +45,8 @@ def card_table(stats: dict[str, Any], source: str) -> str:
                 rows.append(["", "paper", _fmt(int(paper["num_ego"])),
                              _fmt(int(paper["num_dets"])), _fmt(dpe),
                              _fmt(paper["det_hist_ade"]), _fmt(paper["fpv_error_rate"]),
-                             *["" for _ in cols[len(_COLUMNS):]]])
+                             *[_fmt(PAPER_TABLE_II[fold][c]) if c in PAPER_TABLE_II[fold]
+                               else "" for c in cols[len(_COLUMNS):]]])
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(h.rjust(w) if i > 1 else h.ljust(w)
                        for i, (h, w) in enumerate(zip(head, widths, strict=True)))]
@@ -75,5 +77,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"tracking (MOTA, MOTP in m, IDF1, ID switches): tracker vs visible GT over "
               f"<= {tr.get('windows_per_split', '?')} evenly spaced windows per split, match "
               f"distance {tr.get('max_dist', '?')} m")
+        if "ap_iou" in tr:
+            print(f"Table II on the same windows: AP_2D / AP_BEV (%, IoU {tr['ap_iou']}, "
+                  f"visible GT), AMOTA / AMOTP (m, nuScenes, {tr['amota_dist']} m gate); "
+                  "wrong_identity_share: detection rows following another pedestrian")
     print(card_table(stats, ds.source))
     return 0

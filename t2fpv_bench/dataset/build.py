@@ -34,6 +34,7 @@ from t2fpv_bench.dataset.assemble import (
     concat_scenes,
 )
 from t2fpv_bench.dataset.card import json_safe, split_card
+from t2fpv_bench.dataset.diagnostics import split_diagnostics
 from t2fpv_bench.dataset.format import (
     BUILDER_VERSION,
     FORMAT_VERSION,
@@ -42,11 +43,20 @@ from t2fpv_bench.dataset.format import (
     content_hash,
 )
 from t2fpv_bench.dataset.npzio import write_npz
+from t2fpv_bench.dataset.table2 import (
+    AMOTA_DIST,
+    IOU_MIN,
+    TRACK_SCORE_GRID,
+    amota_amotp,
+    summarize_detections,
+)
 from t2fpv_bench.dataset.tracking_eval import (
     COUNT_FIELDS,
     EVAL_WINDOWS,
     MAX_DIST,
+    amota_group_counts,
     group_counts,
+    group_detection_records,
     summarize_counts,
 )
 from t2fpv_bench.dataset.windows import SEQ_LEN, ego_windows
@@ -77,19 +87,24 @@ class _Unit:
     seed: int  # perception draws per (seed, raw content, ego, frame): the same in every unit
 
 
-def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray]:
-    """Perceive and assemble one work unit; return its scenes and tracker counts."""
+def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """Perceive and assemble one work unit; return its scenes, and per evaluation group its
+    tracker counts, its AMOTA counts per track-score threshold and its detection records."""
     if unit.source == "bev":
         from t2fpv_bench.perception import scene_headings
 
         table = scene_headings(unit.traj, unit.params)
-        return assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS)))
+        return (assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS))),
+                np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
     from t2fpv_bench.perception import perceive_windows
 
     perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
     scenes = assemble_sim(unit.traj, unit.windows, perc)
     counts = group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
-    return scenes, counts
+    amota = amota_group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
+    records = group_detection_records(unit.traj, unit.windows, unit.eval_groups, unit.params,
+                                      unit.seed)
+    return scenes, counts, amota, records
 
 
 @dataclass
@@ -220,7 +235,7 @@ def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -
     return units
 
 
-def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[tuple[Scenes, np.ndarray]]:
+def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[Any]:
     from tqdm import tqdm
 
     results: list[Any] = [None] * len(units)
@@ -300,7 +315,9 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> 
     if source == "sim":
         out["assembly"] = {"min_track_points": MIN_TRACK_POINTS, "min_pixels": MIN_PIXELS,
                            "min_visible_frames": MIN_VISIBLE_FRAMES}
-        out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows}
+        out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows,
+                                "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
+                                "amota_score_grid": list(TRACK_SCORE_GRID)}
     out["perception"] = params.to_dict()
     return out
 
@@ -334,11 +351,15 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         union_index[sha] = np.cumsum(c.needed) - 1
     # tracker counts per split: the sum over the groups whose split mask includes it
     split_counts = np.zeros((len(plans), len(COUNT_FIELDS)))
+    split_amota = np.zeros((len(plans), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
+    split_records: list[list[dict[str, Any]]] = [[] for _ in plans]
     for u, r in zip(units, results, strict=True):
-        for sig, cnt in zip(u.eval_sigs, r[1], strict=True):
+        for sig, cnt, am, rec in zip(u.eval_sigs, r[1], r[2], r[3], strict=True):
             for i in range(len(plans)):
                 if sig >> i & 1:
                     split_counts[i] += cnt
+                    split_amota[i] += am
+                    split_records[i].append(rec)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
@@ -356,6 +377,10 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             card = split_card(arrays)
             if source == "sim":
                 card.update(_tracking_stats(split_counts[i], plan.eval_windows))
+                card.update(summarize_detections(split_records[i]))
+                card["amota"], card["amotp"] = amota_amotp(split_amota[i])
+                card.update(split_diagnostics(arrays, [contents[sha].traj
+                                                       for sha in plan.contents]))
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,

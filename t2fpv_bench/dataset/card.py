@@ -20,6 +20,16 @@ PAPER_TABLE_IV: dict[str, dict[str, float]] = {
 }
 
 
+#: Paper Table II (test splits): AP_2D and AP_BEV (%, IoU 0.5, visible GT), AMOTA, AMOTP (m).
+PAPER_TABLE_II: dict[str, dict[str, float]] = {
+    "eth": {"ap_2d": 96.50, "ap_bev": 44.10, "amota": 0.384, "amotp": 1.262},
+    "hotel": {"ap_2d": 94.24, "ap_bev": 42.56, "amota": 0.361, "amotp": 1.325},
+    "univ": {"ap_2d": 90.65, "ap_bev": 67.56, "amota": 0.318, "amotp": 1.465},
+    "zara1": {"ap_2d": 97.29, "ap_bev": 90.22, "amota": 0.709, "amotp": 0.610},
+    "zara2": {"ap_2d": 94.67, "ap_bev": 73.78, "amota": 0.517, "amotp": 1.000},
+}
+
+
 def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None]:
     """Return num_ego, num_dets, dets_per_ego, det_hist_ade and fpv_error_rate of one split.
 

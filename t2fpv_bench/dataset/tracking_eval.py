@@ -104,3 +104,54 @@ def summarize_counts(counts: np.ndarray) -> dict[str, float | int]:
         "id_switches": int(c["num_switches"]),
         "num_gt_points": int(n_obj),
     }
+
+
+def _score_filtered(perc: object, threshold: float) -> object:
+    """The perception output with only the tracks of confidence >= ``threshold``."""
+    from types import SimpleNamespace
+
+    keep = np.asarray(perc.trk_score) >= threshold
+    return SimpleNamespace(vis_window=perc.vis_window, vis_ped=perc.vis_ped,
+                           vis_pixels=perc.vis_pixels, trk_window=perc.trk_window[keep],
+                           trk_xy=perc.trk_xy[keep], trk_id=perc.trk_id[keep])
+
+
+def amota_group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
+                       groups: list[np.ndarray]) -> np.ndarray:
+    """Return float64 [len(groups), len(TRACK_SCORE_GRID), 9] counts of each group with the
+    tracks of confidence >= each threshold, matched within the AMOTA gate (2 m)."""
+    from t2fpv_bench.dataset.table2 import AMOTA_DIST, TRACK_SCORE_GRID
+
+    out = np.zeros((len(groups), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
+    for j, thr in enumerate(TRACK_SCORE_GRID):
+        out[:, j] = group_counts(traj, windows, _score_filtered(perc, thr), groups,
+                                 max_dist=AMOTA_DIST)
+    return out
+
+
+def group_detection_records(traj: RawTrajectories, windows: np.ndarray,
+                            groups: list[np.ndarray], params: object,
+                            seed: int) -> list[dict[str, np.ndarray]]:
+    """Per group, the detection records (:func:`~t2fpv_bench.dataset.table2.detection_records`)
+    of the distinct images of its windows' observed frames."""
+    from t2fpv_bench.dataset.table2 import detection_records
+    from t2fpv_bench.perception import perceive_images, scene_headings
+
+    out = []
+    if not any(len(g) for g in groups):
+        return [detection_records_empty() for _ in groups]
+    yaw = scene_headings(traj, params)
+    n_frames = len(traj.frames)
+    for group in groups:
+        w = windows[np.asarray(group, dtype=np.int64)]
+        key = np.unique((w[:, 0][:, None] * n_frames + w[:, 1][:, None]
+                         + np.arange(OBS_LEN)[None, :]).ravel())
+        img = perceive_images(traj, key // n_frames, key % n_frames, params, seed, yaw=yaw)
+        out.append(detection_records(img, traj, yaw, params, MIN_PIXELS))
+    return out
+
+
+def detection_records_empty() -> dict[str, np.ndarray]:
+    """Detection records of no image."""
+    return {"score": np.zeros(0), "match_2d": np.zeros(0, np.int8),
+            "match_bev": np.zeros(0, np.int8), "num_gt": np.zeros(1, np.int64)}

@@ -1,0 +1,127 @@
+"""The card of the TEST splits alone, without writing a dataset (for calibration and ablation).
+
+:func:`test_split_cards` perceives and assembles every window of the test files of the given
+folds exactly as :func:`~t2fpv_bench.dataset.build.build_dataset` does (the same windows, the
+same perception keys, so the same rows), and returns per fold the Table IV statistics
+(:func:`~t2fpv_bench.dataset.card.split_card`) and the error diagnostics
+(:func:`~t2fpv_bench.dataset.diagnostics.split_diagnostics`).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from t2fpv_bench.dataset.assemble import Scenes, assemble_bev, assemble_sim, concat_scenes
+from t2fpv_bench.dataset.card import split_card
+from t2fpv_bench.dataset.diagnostics import split_diagnostics
+from t2fpv_bench.dataset.table2 import TRACK_SCORE_GRID, amota_amotp, summarize_detections
+from t2fpv_bench.dataset.tracking_eval import (
+    COUNT_FIELDS,
+    EVAL_WINDOWS,
+    amota_group_counts,
+    group_counts,
+    group_detection_records,
+    summarize_counts,
+)
+from t2fpv_bench.dataset.windows import ego_windows
+from t2fpv_bench.raw import FOLDS, RawTrajectories, read_split_file, split_files
+
+#: Windows per work unit.
+_UNIT = 1024
+
+
+def _unit(job: tuple[RawTrajectories, np.ndarray, Any, int, str]) -> Scenes:
+    traj, windows, params, seed, source = job
+    if source == "bev":
+        from t2fpv_bench.perception import scene_headings
+
+        return assemble_bev(traj, windows, scene_headings(traj, params))
+    from t2fpv_bench.perception import perceive_windows
+
+    return assemble_sim(traj, windows, perceive_windows(traj, windows, params, seed))
+
+
+def test_split_arrays(raw_dir: str | os.PathLike[str], fold: str, params: Any, seed: int = 0,
+                      workers: int = 1, source: str = "sim"
+                      ) -> tuple[dict[str, np.ndarray], list[RawTrajectories]]:
+    """Return the arrays of one fold's test split (the dataset format's names, without
+    ``raw_files``' dtype checks) and the raw tables of its files."""
+    raw_dir = Path(raw_dir)
+    trajs, jobs, file_of = [], [], []
+    for i, path in enumerate(split_files(raw_dir, fold, "test")):
+        traj = read_split_file(path, path.relative_to(raw_dir).as_posix())
+        trajs.append(traj)
+        w = ego_windows(traj)
+        for lo in range(0, len(w), _UNIT):
+            jobs.append((traj, w[lo:lo + _UNIT], params, int(seed), source))
+            file_of.append(i)
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            parts = list(pool.map(_unit, jobs))
+    else:
+        parts = [_unit(j) for j in jobs]
+    sc = concat_scenes(parts)
+    lengths = np.concatenate([np.diff(p.scene_start) for p in parts])
+    file_index = np.repeat(np.concatenate([np.full(len(j[1]), f) for j, f in
+                                           zip(jobs, file_of, strict=True)]), lengths)
+    w_start = np.concatenate([j[0].frames[j[1][:, 1]] for j in jobs])
+    w_ego = np.concatenate([j[0].ped_ids[j[1][:, 0]] for j in jobs])
+    arrays = {"scene_start": sc.scene_start, "obs": sc.obs, "valid": sc.valid,
+              "heading": sc.heading, "gt_hist": sc.gt_hist, "gt_fut": sc.gt_fut,
+              "is_ego": sc.is_ego, "file_index": file_index.astype(np.int32),
+              "raw_files": np.array([t.name for t in trajs], dtype=str),
+              "window_start": np.repeat(w_start, lengths).astype(np.int64),
+              "ego_id": np.repeat(w_ego, lengths).astype(np.int64),
+              "agent_id": sc.agent_id}
+    return arrays, trajs
+
+
+def table2_stats(trajs: list[RawTrajectories], params: Any, seed: int = 0,
+                 eval_windows: int = EVAL_WINDOWS) -> dict[str, Any]:
+    """AP_2D, AP_BEV, AMOTA, AMOTP, MOTA, MOTP of a test split on the evenly spaced window
+    subsample the builder scores (``eval_windows`` of its scenes in canonical order)."""
+    from t2fpv_bench.perception import perceive_windows
+
+    wins = [ego_windows(t) for t in trajs]
+    total = sum(len(w) for w in wins)
+    pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(int))
+    counts = np.zeros(len(COUNT_FIELDS))
+    amota = np.zeros((len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
+    records = []
+    offset = 0
+    for t, w in zip(trajs, wins, strict=True):
+        local = pick[(pick >= offset) & (pick < offset + len(w))] - offset
+        offset += len(w)
+        if not len(local):
+            continue
+        sel = w[local]
+        groups = [np.arange(lo, min(lo + 32, len(sel))) for lo in range(0, len(sel), 32)]
+        perc = perceive_windows(t, sel, params, seed)
+        counts += group_counts(t, sel, perc, groups).sum(axis=0)
+        amota += amota_group_counts(t, sel, perc, groups).sum(axis=0)
+        records += group_detection_records(t, sel, groups, params, seed)
+    out = summarize_counts(counts[None])
+    out.update(summarize_detections(records))
+    out["amota"], out["amotp"] = amota_amotp(amota)
+    return out
+
+
+def test_split_cards(raw_dir: str | os.PathLike[str], params: Any, seed: int = 0,
+                     workers: int = 1, folds: tuple[str, ...] = FOLDS,
+                     source: str = "sim", table2: bool = True) -> dict[str, dict[str, Any]]:
+    """Return per fold the test split's card and diagnostics (see the module docstring), and
+    with ``table2`` (``sim``) the Table II metrics of :func:`table2_stats`."""
+    out = {}
+    for fold in folds:
+        arrays, trajs = test_split_arrays(raw_dir, fold, params, seed, workers, source)
+        card = split_card(arrays)
+        card.update(split_diagnostics(arrays, trajs))
+        if table2 and source == "sim":
+            card.update(table2_stats(trajs, params, seed))
+        out[fold] = card
+    return out

@@ -1,0 +1,40 @@
+"""Error diagnostics on a hand-made scene with one right and one wrong identity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from t2fpv_bench.dataset.diagnostics import split_diagnostics
+from t2fpv_bench.raw import RawTrajectories
+
+
+def test_wrong_identity_and_signed_radial_error() -> None:
+    t = np.arange(20)
+    xy = np.full((20, 4, 2), np.nan)
+    xy[:, 0] = np.stack([0.1 * t, np.zeros(20)], 1)  # ego, id 1
+    xy[:, 1] = np.stack([0.1 * t + 4.0, np.zeros(20)], 1)  # id 2, 4 m ahead
+    xy[:, 2] = np.stack([0.1 * t + 4.0, np.full(20, 1.0)], 1)  # id 3, beside id 2
+    xy[:, 3] = np.stack([0.1 * t + 12.0, np.zeros(20)], 1)  # id 4, 12 m ahead
+    traj = RawTrajectories("f.txt", "ab" * 32, t * 10, np.array([1, 2, 3, 4]), xy)
+    gt = xy[:8, [0, 1, 3]].transpose(1, 0, 2)  # ego, id 2, id 4
+    obs = gt.copy()
+    obs[1] = xy[:8, 2] + 0.05  # matched to id 2, but follows id 3
+    obs[2, :, 0] += 0.6  # id 4 seen 0.6 m too far
+    valid = np.ones((3, 8), bool)
+    valid[2, [0, 7]] = False
+    obs[2, [0, 7]] = np.nan
+    arrays = {"scene_start": np.array([0, 3]), "obs": obs.astype(np.float32),
+              "valid": valid, "gt_hist": gt.astype(np.float32),
+              "is_ego": np.array([True, False, False]), "file_index": np.zeros(3, np.int32),
+              "window_start": np.zeros(3, np.int64), "ego_id": np.ones(3, np.int64),
+              "agent_id": np.array([1, 2, 4])}
+    d = split_diagnostics(arrays, [traj])
+    assert d["wrong_identity_share"] == pytest.approx(0.5)
+    assert d["wrong_identity_error_share"] > 0.5
+    assert d["loc_error_observed"] == pytest.approx(0.6, abs=1e-5)
+    assert d["loc_error_missing_before"] == pytest.approx(0.6, abs=1e-5)  # extrapolated
+    assert d["loc_error_missing_between"] is None
+    far = [b for b in d["error_by_distance"] if b["lo"] == 10.0][0]
+    assert far["points"] == 6 and far["radial_signed"] == pytest.approx(0.6, abs=1e-5)
+    assert far["lateral_abs"] == pytest.approx(0.0, abs=1e-5)
