@@ -4,9 +4,10 @@ Detection (per image; the GT are the other pedestrians with >= ``min_pixels`` (1
 pixels, as in the paper; bodies drawn with fewer pixels are "ignore" regions: a detection
 matching one is neither a true nor a false positive, as COCO treats crowd regions):
 
-* 2D boxes: the GT box is the whole projected body clipped to the image; a detection's box is
-  the projection of the body it claims (``prior_height`` tall, at its estimated position),
-  clipped to the image;
+* 2D boxes: the GT box is the box of the body's visible pixels (as a box taken from the
+  instance segmentation); a detection's box is the detector's 2D box (``det_box``: the visible
+  box completed toward the whole body), for clutter the projection of the body it claims
+  (``prior_height`` tall, at its estimated position), clipped to the image;
 * BEV boxes: axis-aligned squares of side ``2 * body_radius`` in the camera frame, at the GT
   position and at the detection's position;
 * matching: greedy by descending score, each detection to the unmatched GT of highest IoU
@@ -146,10 +147,11 @@ def detection_records(img: Any, traj: Any, yaw: np.ndarray, params: Any,
 
     d_cam = to_camera(img.det_xy, cam_xy[img.det_pair], cam_yaw[img.det_pair])
     d_sil = silhouettes(d_cam, params, np.full(len(d_cam), params.prior_height))
-    d_box = clipped(d_sil.extent)
+    d_box = np.where(np.isfinite(img.det_box).all(axis=1)[:, None], img.det_box,
+                     clipped(d_sil.extent))
     b_xy = traj.xy[q_row[img.body_pair], img.body_ped]
     b_cam = to_camera(b_xy, cam_xy[img.body_pair], cam_yaw[img.body_pair])
-    b_box = clipped(img.body_full_box)
+    b_box = np.nan_to_num(img.body_vis_box, nan=0.0)
     r = params.body_radius
     gt_vis = img.body_visible >= min_pixels
     ignore = ~gt_vis & (img.body_visible > 0)

@@ -125,3 +125,69 @@ def test_split_cards(raw_dir: str | os.PathLike[str], params: Any, seed: int = 0
             card.update(table2_stats(trajs, params, seed))
         out[fold] = card
     return out
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else \
+        f"{v:.{digits}f}"
+
+
+def _hi(v: Any) -> str:
+    return "" if v is None else f"{v:g}"
+
+
+def format_cards(cards: dict[str, dict[str, Any]]) -> str:
+    """Return the cards as text lines, the paper's Tables II and IV in brackets."""
+    from t2fpv_bench.dataset.card import PAPER_TABLE_II, PAPER_TABLE_IV
+
+    lines = []
+    for fold, c in cards.items():
+        p, q = PAPER_TABLE_IV[fold], PAPER_TABLE_II[fold]
+        lines.append(
+            f"{fold:6s} dets {c['num_dets']} ({int(p['num_dets'])}) dets/ego "
+            f"{_fmt(c['dets_per_ego'])} ({p['num_dets'] / p['num_ego']:.2f}) det_ade "
+            f"{_fmt(c['det_hist_ade'])} ({p['det_hist_ade']}) fpv {_fmt(c['fpv_error_rate'])} "
+            f"({p['fpv_error_rate']}) AP_2D {_fmt(c.get('ap_2d'), 1)} ({q['ap_2d']}) AP_BEV "
+            f"{_fmt(c.get('ap_bev'), 1)} ({q['ap_bev']}) AMOTA {_fmt(c.get('amota'))} "
+            f"({q['amota']}) AMOTP {_fmt(c.get('amotp'))} ({q['amotp']}) recall_2d "
+            f"{_fmt(c.get('recall_2d'))} wrong_id {_fmt(c['wrong_identity_share'])} "
+            f"(error share {_fmt(c['wrong_identity_error_share'])}) loc_obs "
+            f"{_fmt(c['loc_error_observed'])} loc_miss {_fmt(c['loc_error_missing'])}")
+        lines.append("       radial/lateral by distance: " + "  ".join(
+            f"[{b['lo']:g}-{_hi(b['hi'])} m n={b['points']} "
+            f"r={_fmt(b['radial_signed'])} ({_fmt(b['radial_rel'], 3)}) "
+            f"lat={_fmt(b['lateral_abs'])}]" for b in c["error_by_distance"]))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m t2fpv_bench.dataset.testcard [--params JSON] [--folds a,b] [--seed N]
+    [--source sim|bev] [--out FILE]``: print (and save as JSON) the test-split cards."""
+    import argparse
+    import dataclasses
+    import json
+    import os as _os
+
+    from t2fpv_bench.dataset.card import json_safe
+    from t2fpv_bench.perception.params import PerceptionParams
+    from t2fpv_bench.raw import resolve_raw_dir
+
+    ap = argparse.ArgumentParser(prog="python -m t2fpv_bench.dataset.testcard")
+    ap.add_argument("--params", default="{}", help="JSON object of PerceptionParams overrides")
+    ap.add_argument("--folds", default=",".join(FOLDS))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--source", default="sim", choices=("sim", "bev"))
+    ap.add_argument("--workers", type=int, default=min(2, _os.cpu_count() or 1))
+    ap.add_argument("--out", default=None, help="JSON file to write the cards to")
+    args = ap.parse_args(argv)
+    params = dataclasses.replace(PerceptionParams(), **json.loads(args.params))
+    cards = test_split_cards(resolve_raw_dir(None), params, args.seed, args.workers,
+                             tuple(args.folds.split(",")), args.source)
+    print(format_cards(cards))
+    if args.out:
+        Path(args.out).write_text(json.dumps(json_safe(cards), indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,9 +19,9 @@ and whole areas (:class:`BodyViews`).  From them it derives, per body (every par
   off (a detector guesses part of a hidden body).  A person taller than the prior looks too
   close to every ego; a truncated or occluded body (a shrunken box) looks too far, which gives
   the close-range bias where the feet leave the image (below about 2.4 m for the 1.6 m camera);
-* a **distance-dependent depth bias**: the estimate is pulled toward ``depth_center`` by a
+* a **distance-dependent depth bias**: the log depth is pulled toward ``log(depth_center)`` by a
   share ``depth_shrink`` (a learned depth regressor regresses toward the depths it was trained
-  on: near people too far, far people too near);
+  on: near people too far, far people too near, a few % of the distance);
 * **multiplicative depth noise**: ``exp(depth_pair_sigma * b + sigma_frame * z)`` with ``b`` a
   standard normal an ego keeps for one pedestrian (pose and clothing mislead the size cue
   consistently) and ``z`` drawn per image, ``sigma_frame = hypot(depth_jitter_rel,
@@ -166,9 +166,13 @@ class Detections:
     """One row per body: ``detected``, and where detected the estimated ground position ``xy``
     [R, 2], ``heading`` [R], ``score`` [R] and the estimated camera-frame ``depth`` [R]; plus the
     duplicates (``dup_row`` [K] the body they duplicate, ``dup_xy`` [K, 2], ``dup_heading``,
-    ``dup_score``)."""
+    ``dup_score``).  ``box`` [R, 4] is the detector's 2D box: the box of the visible pixels
+    (a 2D head regresses the modal extent; the amodal completion only enters depth and
+    bearing); a duplicate's box is the same (``dup_box``)."""
 
     detected: np.ndarray
+    box: np.ndarray
+    dup_box: np.ndarray
     xy: np.ndarray
     heading: np.ndarray
     score: np.ndarray
@@ -211,7 +215,8 @@ def estimate_depth(views: BodyViews, bias: np.ndarray, z_frame: np.ndarray,
     h = h_vis + params.amodal_completion * np.maximum(h_full - h_vis, 0.0)
     h = np.maximum(np.nan_to_num(h, nan=1.0), 1.0)
     size_depth = params.focal_px * params.prior_height / h + params.body_radius
-    pulled = size_depth + params.depth_shrink * (params.depth_center - size_depth)
+    # pulled toward depth_center in log depth: a share of the relative distance
+    pulled = size_depth * (params.depth_center / size_depth) ** params.depth_shrink
     sigma_frame = np.hypot(params.depth_jitter_rel, params.box_px_sigma / h)
     noise = params.depth_pair_sigma * np.asarray(bias, np.float64) + sigma_frame * z_frame
     return np.maximum(pulled * np.exp(noise), params.near_plane)
@@ -257,8 +262,9 @@ def detect(views: BodyViews, gt_heading: np.ndarray, cam_xy: np.ndarray, cam_yaw
     u_vis = 0.5 * (views.vis_box[rows, 0] + views.vis_box[rows, 2])
     d_xy = to_world(np.stack([d_depth, d_depth * (u_vis - params.cx) / params.focal_px], 1),
                     cam_xy[rows], cam_yaw[rows])
-    return Detections(detected, xy, heading, score, depth, rows, d_xy.reshape(-1, 2),
-                      heading[rows], dup_score[rows])
+    vb = views.vis_box
+    return Detections(detected, vb, vb[rows].reshape(-1, 4), xy, heading, score, depth, rows,
+                      d_xy.reshape(-1, 2), heading[rows], dup_score[rows])
 
 
 def false_positives(u_pair: np.ndarray, cam_xy: np.ndarray, cam_yaw: np.ndarray,

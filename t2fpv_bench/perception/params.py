@@ -89,9 +89,9 @@ class PerceptionParams:
             border that the detector's box still covers (detectors partly complete bodies;
             the rest shrinks the box, so depth is overestimated and the centre shifts toward
             the visible part).
-        depth_shrink: Share by which the depth estimate is pulled toward ``depth_center`` (a
-            learned depth regressor regresses toward the depths it was trained on; DD3D-style
-            analyses report a few % of the distance).
+        depth_shrink: Share by which the log depth estimate is pulled toward that of
+            ``depth_center`` (a learned depth regressor regresses toward the depths it was
+            trained on; a few % of the distance: +10 % at 1 m, -4 % at 15 m with 0.05).
         depth_center: The depth (m) estimates are pulled toward (the typical training depth).
         depth_pair_sigma: Standard deviation of the log depth error an ego keeps for one
             pedestrian (pose, clothing and build mislead the size cue consistently).
@@ -153,19 +153,19 @@ class PerceptionParams:
 
     min_pixels: int = 20
     score_threshold: float = 0.1
-    score_bias: float = 3.0
+    score_bias: float = 4.5
     score_size: float = 1.5
     score_ref_px: float = 60.0
-    score_occlusion: float = 5.0
+    score_occlusion: float = 4.0
     score_truncation: float = 3.0
     score_sigma: float = 1.0
     score_pair_share: float = 0.5
     prior_height: float = 1.70
-    amodal_completion: float = 0.5
+    amodal_completion: float = 0.85
     depth_shrink: float = 0.05
     depth_center: float = 7.0
-    depth_pair_sigma: float = 0.05
-    depth_jitter_rel: float = 0.04
+    depth_pair_sigma: float = 0.10
+    depth_jitter_rel: float = 0.07
     box_px_sigma: float = 2.0
     bearing_px_sigma: float = 2.0
     heading_sigma: float = 0.3

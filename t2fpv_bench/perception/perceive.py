@@ -58,6 +58,7 @@ class ImagePerception:
     det_xy: np.ndarray  # float64 [D, 2]
     det_heading: np.ndarray  # float64 [D]
     det_score: np.ndarray  # float64 [D]
+    det_box: np.ndarray  # float64 [D, 4] the detector's 2D box (NaN for clutter)
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,7 +106,7 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
     q_total = len(pair_ego)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
         "bp", "bped", "bvis", "bin", "bfull", "bvb", "bfb", "bh", "dp", "dped", "dxy", "dhd",
-        "dsc")}
+        "dsc", "dbx")}
     heights = body_heights(seed, rkey, traj.ped_ids, params)
     buf = np.zeros((params.image_height, params.image_width), dtype=np.uint16)
     for c0 in range(0, q_total, _CHUNK):
@@ -165,12 +166,15 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         d_xy = np.concatenate([det.xy[found], det.dup_xy, fp_xy]).reshape(-1, 2)
         d_hd = np.concatenate([det.heading[found], det.dup_heading, fp_hd])
         d_sc = np.concatenate([det.score[found], det.dup_score, fp_sc])
+        d_bx = np.concatenate([det.box[found], det.dup_box,
+                               np.full((len(fp_q), 4), np.nan)]).reshape(-1, 4)
         o = np.argsort(d_q, kind="stable")
         parts["dp"].append(qs[d_q[o]])
         parts["dped"].append(d_ped[o])
         parts["dxy"].append(d_xy[o])
         parts["dhd"].append(d_hd[o])
         parts["dsc"].append(d_sc[o])
+        parts["dbx"].append(d_bx[o])
 
     def cat(key: str, dtype: type, shape: tuple[int, ...] = ()) -> np.ndarray:
         if not parts[key]:
@@ -183,7 +187,7 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         cat("bin", np.float64), cat("bfull", np.float64), cat("bvb", np.float64, (4,)),
         cat("bfb", np.float64, (4,)), cat("bh", np.float64),
         cat("dp", np.int64), cat("dped", np.int64), cat("dxy", np.float64, (2,)),
-        cat("dhd", np.float64), cat("dsc", np.float64),
+        cat("dhd", np.float64), cat("dsc", np.float64), cat("dbx", np.float64, (4,)),
     )
 
 

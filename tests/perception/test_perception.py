@@ -194,7 +194,7 @@ def test_a_truncated_body_looks_farther_the_close_range_bias() -> None:
     near, mid = views_of((1.8, 0.0)), views_of((5.0, 0.0))
     assert near.occlusion_truncation()[1][0] > 0.1 and mid.occlusion_truncation()[1][0] < 0.01
     d_near, d_mid = exact_depth((1.8, 0.0)), exact_depth((5.0, 0.0))
-    assert d_near[0] > 1.8 * 1.1  # box shrunk by the image border: too far
+    assert d_near[0] > 1.8 * 1.03  # box shrunk by the image border: too far
     assert d_mid[0] == pytest.approx(5.0, rel=0.03)
     # without amodal completion the bias is larger
     raw = exact_depth((1.8, 0.0), params=dataclasses.replace(EXACT, amodal_completion=0.0))
@@ -203,12 +203,13 @@ def test_a_truncated_body_looks_farther_the_close_range_bias() -> None:
 
 def test_an_occluded_body_gets_a_box_centre_shifted_to_its_visible_part() -> None:
     # the right half of the far body is hidden behind a near one
-    v = views_of((4.0, 0.25), (10.0, 0.0), params=EXACT)
-    alone = views_of((10.0, 0.0), params=EXACT)
+    partial = dataclasses.replace(EXACT, amodal_completion=0.5)
+    v = views_of((4.0, 0.25), (10.0, 0.0), params=partial)
+    alone = views_of((10.0, 0.0), params=partial)
     assert v.occlusion_truncation()[0][1] > 0.2
     zero = np.zeros(2)
-    u = estimate_bearing_u(v, zero, EXACT)[1]
-    u_alone = estimate_bearing_u(alone, np.zeros(1), EXACT)[0]
+    u = estimate_bearing_u(v, zero, partial)[1]
+    u_alone = estimate_bearing_u(alone, np.zeros(1), partial)[0]
     assert u < u_alone - 1.0  # toward the visible (left) part
     assert u > v.vis_box[1, 0]  # but still on the body
 
@@ -218,7 +219,7 @@ def test_depth_is_pulled_toward_the_training_depth() -> None:
     d = exact_depth((3.0, 0.0), (15.0, 3.0), params=params)
     assert d[0] > 3.0 + 0.1 and d[1] < 15.0 - 0.2  # near too far, far too near
     plain = exact_depth((3.0, 0.0), (15.0, 3.0))
-    np.testing.assert_allclose(d - plain, 0.05 * (7.0 - plain))
+    np.testing.assert_allclose(d, plain * (7.0 / plain) ** 0.05)
 
 
 def test_bearing_error_stays_small_off_axis_depth_error_lies_along_the_ray() -> None:
