@@ -205,14 +205,22 @@ def rasterise(sil: Silhouettes, rows: np.ndarray, params: PerceptionParams,
     top = int(vals.max()) + 1
     hist = cv2.calcHist([roi], [0], None, [top], [0, top]).ravel()
     visible = hist[vals].astype(np.int64)
+    # box of the visible pixels: an un-occluded body's is its silhouette box clipped to the
+    # image (to the pixel edge rule); only occluded bodies are scanned
+    area = _SCALE * _SCALE
     vis_box = np.full((m, 4), np.nan)
-    for i in np.nonzero(visible)[0]:
+    clear = (visible > 0) & (visible >= 0.98 * in_image / area)
+    ext = sil.extent[rows[clear]]
+    vis_box[clear] = np.stack([np.clip(np.round(ext[:, 0]), 0, params.image_width),
+                               np.clip(np.round(ext[:, 1]), 0, params.image_height),
+                               np.clip(np.round(ext[:, 2]), 0, params.image_width),
+                               np.clip(np.round(ext[:, 3]), 0, params.image_height)], axis=1)
+    for i in np.nonzero((visible > 0) & ~clear)[0]:
         bx0, by0, bx1, by1 = bb[i]
         mask = image[by0:by1 + 1, bx0:bx1 + 1] == vals[i]
         ys = np.flatnonzero(mask.any(axis=1))
         xs = np.flatnonzero(mask.any(axis=0))
         vis_box[i] = (bx0 + xs[0], by0 + ys[0], bx0 + xs[-1] + 1, by0 + ys[-1] + 1)
-    area = _SCALE * _SCALE
     if reuse:
         roi.fill(0)
         return None, visible, in_image / area, full / area, vis_box
