@@ -40,18 +40,35 @@ from t2fpv_bench.dataset.assemble import (
     assemble_sim,
     concat_scenes,
 )
-from t2fpv_bench.dataset.card import json_safe, split_card
-from t2fpv_bench.dataset.format import FORMAT_VERSION, MANIFEST, SPLIT_ARRAYS, canonical_hash
+from t2fpv_bench.dataset.card import split_card
+from t2fpv_bench.dataset.diagnostics import split_diagnostics
+from t2fpv_bench.dataset.format import (
+    BUILDER_VERSION,
+    FORMAT_VERSION,
+    MANIFEST,
+    SPLIT_ARRAYS,
+    content_hash,
+)
 from t2fpv_bench.dataset.npzio import write_npz
+from t2fpv_bench.dataset.table2 import (
+    AMOTA_DIST,
+    IOU_MIN,
+    TRACK_SCORE_GRID,
+    amota_amotp,
+    summarize_detections,
+)
 from t2fpv_bench.dataset.tracking_eval import (
     COUNT_FIELDS,
     EVAL_WINDOWS,
     MAX_DIST,
+    amota_group_counts,
     group_counts,
+    group_detection_records,
     summarize_counts,
 )
 from t2fpv_bench.dataset.windows import SEQ_LEN, ego_windows
 from t2fpv_bench.errors import DatasetError
+from t2fpv_bench.jsonio import jsonable
 from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, split_files
 
 #: Perception sources.
@@ -71,7 +88,7 @@ STALE_AFTER_S = 600.0
 class _Unit:
     """One work unit: a chunk of windows of one distinct raw content."""
 
-    content: str  # sha256
+    content: str  # values sha256
     chunk: int
     traj: RawTrajectories
     windows: np.ndarray  # int64 [n, 2] (ego col, start row)
@@ -82,19 +99,24 @@ class _Unit:
     seed: int  # perception draws per (seed, raw content, ego, frame): the same in every unit
 
 
-def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray]:
-    """Perceive and assemble one work unit; return its scenes and tracker counts."""
+def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """Perceive and assemble one work unit; return its scenes, and per evaluation group its
+    tracker counts, its AMOTA counts per track-score threshold and its detection records."""
     if unit.source == "bev":
         from t2fpv_bench.perception import scene_headings
 
         table = scene_headings(unit.traj, unit.params)
-        return assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS)))
+        return (assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS))),
+                np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
     from t2fpv_bench.perception import perceive_windows
 
     perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
     scenes = assemble_sim(unit.traj, unit.windows, perc)
     counts = group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
-    return scenes, counts
+    amota = amota_group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
+    records = group_detection_records(unit.traj, unit.windows, unit.eval_groups, unit.params,
+                                      unit.seed)
+    return scenes, counts, amota, records
 
 
 @dataclass
@@ -167,10 +189,16 @@ def _mark_evaluated(rows: list[np.ndarray], files: list[_Content], eval_windows:
 
 
 def _plan(raw_dir: Path, eval_windows: int
-          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str]]:
+          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str], dict[str, str]]:
+    """Read every split file; distinct contents are keyed by the values sha256 (formatting of
+    the files does not matter).  Returns the contents, the split plans and the byte and values
+    sha256 of every file."""
+    from t2fpv_bench.perception.identity import values_sha256
+
     contents: dict[str, _Content] = {}
     plans: list[_SplitPlan] = []
     raw_hashes: dict[str, str] = {}
+    raw_values: dict[str, str] = {}
     for fold in FOLDS:
         for split in SPLITS:
             names: list[str] = []
@@ -178,18 +206,20 @@ def _plan(raw_dir: Path, eval_windows: int
             for path in split_files(raw_dir, fold, split):
                 name = path.relative_to(raw_dir).as_posix()
                 traj = read_split_file(path, name)
-                if traj.sha256 not in contents:
+                key = values_sha256(traj)
+                if key not in contents:
                     w = ego_windows(traj)
-                    contents[traj.sha256] = _Content(
+                    contents[key] = _Content(
                         traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64))
                 names.append(name)
-                shas.append(traj.sha256)
+                shas.append(key)
                 raw_hashes[name] = traj.sha256
+                raw_values[name] = key
             rows = _select_windows(split, names, [contents[sha] for sha in shas])
             picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows,
                                      len(plans))
             plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
-    return contents, plans, raw_hashes
+    return contents, plans, raw_hashes, raw_values
 
 
 def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
@@ -217,7 +247,7 @@ def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -
     return units
 
 
-def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[tuple[Scenes, np.ndarray]]:
+def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[Any]:
     from tqdm import tqdm
 
     results: list[Any] = [None] * len(units)
@@ -360,7 +390,9 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> 
     if source == "sim":
         out["assembly"] = {"min_track_points": MIN_TRACK_POINTS, "min_pixels": MIN_PIXELS,
                            "min_visible_frames": MIN_VISIBLE_FRAMES}
-        out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows}
+        out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows,
+                                "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
+                                "amota_score_grid": list(TRACK_SCORE_GRID)}
     out["perception"] = params.to_dict()
     return out
 
@@ -388,7 +420,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         print(f"t2fpv-bench: removed {stale}, the unfinished output of a build that was killed",
               file=sys.stderr)
     params = _default_params(params)
-    contents, plans, raw_hashes = _plan(raw_dir, int(tracking_windows))
+    contents, plans, raw_hashes, raw_values = _plan(raw_dir, int(tracking_windows))
     units = _units(contents, source, params, seed)
     results = _run_all(units, max(1, int(workers)), progress)
 
@@ -400,11 +432,15 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         union_index[sha] = np.cumsum(c.needed) - 1
     # tracker counts per split: the sum over the groups whose split mask includes it
     split_counts = np.zeros((len(plans), len(COUNT_FIELDS)))
+    split_amota = np.zeros((len(plans), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
+    split_records: list[list[dict[str, Any]]] = [[] for _ in plans]
     for u, r in zip(units, results, strict=True):
-        for sig, cnt in zip(u.eval_sigs, r[1], strict=True):
+        for sig, cnt, am, rec in zip(u.eval_sigs, r[1], r[2], r[3], strict=True):
             for i in range(len(plans)):
                 if sig >> i & 1:
                     split_counts[i] += cnt
+                    split_amota[i] += am
+                    split_records[i].append(rec)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
@@ -423,18 +459,24 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             card = split_card(arrays)
             if source == "sim":
                 card.update(_tracking_stats(split_counts[i], plan.eval_windows))
+                card.update(summarize_detections(split_records[i]))
+                card["amota"], card["amotp"] = amota_amotp(split_amota[i])
+                card.update(split_diagnostics(arrays, [contents[sha].traj
+                                                       for sha in plan.contents]))
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,
-            "builder_version": __version__,
+            "builder_version": BUILDER_VERSION,
+            "package_version": __version__,
             "source": source,
             "seed": int(seed),
             "params": build_params(source, params, int(tracking_windows)),
             "raw_files": dict(sorted(raw_hashes.items())),
+            "raw_values": dict(sorted(raw_values.items())),
             "files": files,
-            "content_hash": canonical_hash(files),
-            "stats": json_safe(stats),
+            "stats": jsonable(stats),
         }
+        manifest["content_hash"] = content_hash(manifest)
         text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
         (tmp / MANIFEST).write_text(text, encoding="utf-8")
         (tmp / PARTIAL_LOCK).unlink()  # not part of the dataset (the open file keeps the lock)

@@ -1,6 +1,7 @@
 """The default dataset cache: the ``sim`` dataset of a raw data directory, built once.
 
-Its key covers the raw files' content, the source, the seed, the builder version and every
+Its key covers the raw files' parsed values (their canonical hash: line endings or spacing do not
+matter, as they do not change the dataset), the source, the seed, the builder version and every
 builder parameter, so a change of any of them builds a new dataset instead of reusing a stale one.
 The dataset lives under ``cache_root()/datasets/<key>`` and is verified by hash when opened.
 """
@@ -19,18 +20,19 @@ TYPICAL_BUILD = "about 30 s to 2.5 min with 2 workers"
 
 def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> str:
     """Cache key of the default dataset built from ``raw_dir``."""
-    from t2fpv_bench import __version__
     from t2fpv_bench.dataset.build import build_params
+    from t2fpv_bench.dataset.format import BUILDER_VERSION
+    from t2fpv_bench.perception.identity import values_sha256
     from t2fpv_bench.perception.params import PerceptionParams
-    from t2fpv_bench.raw import FOLDS, SPLITS, sha256_file, split_files
+    from t2fpv_bench.raw import FOLDS, SPLITS, read_split_file, split_files
 
     raw_hashes = {}
     for fold in FOLDS:
         for split in SPLITS:
             for path in split_files(raw_dir, fold, split):
-                raw_hashes[f"{fold}/{split}/{path.name}"] = sha256_file(path)
-    blob = json.dumps({"raw": raw_hashes, "source": source, "seed": seed,
-                       "builder_version": __version__,
+                raw_hashes[f"{fold}/{split}/{path.name}"] = values_sha256(read_split_file(path))
+    blob = json.dumps({"raw_values": raw_hashes, "source": source, "seed": seed,
+                       "builder_version": BUILDER_VERSION,
                        "params": build_params(source, PerceptionParams())}, sort_keys=True)
     return f"{source}-{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 

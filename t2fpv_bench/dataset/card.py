@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -17,6 +16,16 @@ PAPER_TABLE_IV: dict[str, dict[str, float]] = {
     "univ": {"num_ego": 24334, "num_dets": 120072, "det_hist_ade": 1.13, "fpv_error_rate": 0.45},
     "zara1": {"num_ego": 5939, "num_dets": 3686, "det_hist_ade": 0.64, "fpv_error_rate": 0.28},
     "zara2": {"num_ego": 17608, "num_dets": 11775, "det_hist_ade": 1.05, "fpv_error_rate": 0.32},
+}
+
+
+#: Paper Table II (test splits): AP_2D and AP_BEV (%, IoU 0.5, visible GT), AMOTA, AMOTP (m).
+PAPER_TABLE_II: dict[str, dict[str, float]] = {
+    "eth": {"ap_2d": 96.50, "ap_bev": 44.10, "amota": 0.384, "amotp": 1.262},
+    "hotel": {"ap_2d": 94.24, "ap_bev": 42.56, "amota": 0.361, "amotp": 1.325},
+    "univ": {"ap_2d": 90.65, "ap_bev": 67.56, "amota": 0.318, "amotp": 1.465},
+    "zara1": {"ap_2d": 97.29, "ap_bev": 90.22, "amota": 0.709, "amotp": 0.610},
+    "zara2": {"ap_2d": 94.67, "ap_bev": 73.78, "amota": 0.517, "amotp": 1.000},
 }
 
 
@@ -47,12 +56,3 @@ def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None
     }
 
 
-def json_safe(value: object) -> object:
-    """Replace NaN/inf floats by None, recursively (strict JSON)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
