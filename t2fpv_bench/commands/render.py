@@ -43,8 +43,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise BenchError(f"--out {out}: expected a .png file name")
-    if not out.parent.is_dir():
-        raise BenchError(f"--out {out}: directory {out.parent} does not exist")
+    from t2fpv_bench.atomic import check_output_file
+
+    check_output_file(out, "--out", force=True)  # a picture may be replaced; checked up front
     from t2fpv_bench.perception import PerceptionParams
     from t2fpv_bench.perception.figure import find_raw_file, locate, render_scene, write_png_atomic
     from t2fpv_bench.raw import read_split_file, resolve_raw_dir

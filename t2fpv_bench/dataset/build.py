@@ -30,6 +30,7 @@ try:  # POSIX: partial directories of running builds are marked by a lock the OS
     import fcntl
 except ImportError:  # pragma: no cover - Windows: stale partial dirs are judged by age only
     fcntl = None  # type: ignore[assignment]
+from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.dataset import balance
 from t2fpv_bench.dataset.assemble import (
     MIN_PIXELS,
@@ -416,6 +417,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
+    check_output_dir(out, "dataset directory")  # before the perception, not after it
     for stale in clean_stale_partials(out.parent):
         print(f"t2fpv-bench: removed {stale}, the unfinished output of a build that was killed",
               file=sys.stderr)

@@ -8,6 +8,7 @@ import numpy as np
 
 from t2fpv_bench.batch import OBS_LEN
 from t2fpv_bench.interp import fill_linear
+from t2fpv_bench.tables import Table
 
 #: Paper Table IV (test splits): num_ego, num_dets, det_hist_ade ("Det MSE"), fpv_error_rate.
 PAPER_TABLE_IV: dict[str, dict[str, float]] = {
@@ -56,3 +57,28 @@ def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None
     }
 
 
+
+
+#: Columns of the card (all sources) and the tracking/Table II columns (``sim`` only).
+CARD_COLUMNS = ("num_ego", "num_dets", "dets_per_ego", "det_hist_ade", "fpv_error_rate")
+TRACKING_COLUMNS = ("mota", "motp", "idf1", "id_switches", "ap_2d", "ap_bev", "amota", "amotp",
+                    "wrong_identity_share")
+
+
+def card_table(stats: dict, source: str) -> Table:
+    """The dataset card per fold and split, the paper's Tables IV and II under each test row."""
+    from t2fpv_bench.raw import FOLDS, SPLITS
+
+    cols = list(CARD_COLUMNS) + (list(TRACKING_COLUMNS) if source == "sim" else [])
+    table = Table(["fold", "split", *cols], align=["l", "l"] + ["r"] * len(cols))
+    for fold in FOLDS:
+        for split in SPLITS:
+            s = stats.get(fold, {}).get(split, {})
+            table.add(fold, split, *[s.get(c) for c in cols])
+            if split == "test":
+                paper = PAPER_TABLE_IV[fold]
+                table.add("", "paper", int(paper["num_ego"]), int(paper["num_dets"]),
+                          paper["num_dets"] / paper["num_ego"], paper["det_hist_ade"],
+                          paper["fpv_error_rate"],
+                          *[PAPER_TABLE_II[fold].get(c, "") for c in cols[len(CARD_COLUMNS):]])
+    return table

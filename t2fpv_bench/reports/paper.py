@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from t2fpv_bench.dataset.card import PAPER_TABLE_II as _CARD_TABLE_II
+
 #: Table III: ``(predictor, imputer, cofe) -> (min_ade, min_fde)``, 5-fold averages.
 PAPER_TABLE_III: dict[tuple[str, str, bool], tuple[float, float]] = {
     ("vrnn", "linear", False): (1.51, 2.08), ("vrnn", "linear", True): (1.31, 1.84),
@@ -23,14 +25,8 @@ PAPER_TABLE_III: dict[tuple[str, str, bool], tuple[float, float]] = {
     ("sgnet", "naomi", False): (0.82, 1.04), ("sgnet", "naomi", True): (0.78, 1.01),
 }
 
-#: Table II, per test fold: AP_2D, AP_BEV (%), AMOTA, AMOTP (m).
-PAPER_TABLE_II: dict[str, dict[str, float]] = {
-    "eth": {"ap_2d": 96.50, "ap_bev": 44.10, "amota": 0.384, "amotp": 1.262},
-    "hotel": {"ap_2d": 94.24, "ap_bev": 42.56, "amota": 0.361, "amotp": 1.325},
-    "univ": {"ap_2d": 90.65, "ap_bev": 67.56, "amota": 0.318, "amotp": 1.465},
-    "zara1": {"ap_2d": 97.29, "ap_bev": 90.22, "amota": 0.709, "amotp": 0.610},
-    "zara2": {"ap_2d": 94.67, "ap_bev": 73.78, "amota": 0.517, "amotp": 1.000},
-}
+#: Table II, per test fold: AP_2D, AP_BEV (%), AMOTA, AMOTP (m); one copy, in the card.
+PAPER_TABLE_II = _CARD_TABLE_II
 
 #: Display names of the paper's methods.
 DISPLAY = {"vrnn": "VRNN", "avrnn": "A-VRNN", "sgnet": "SGNet", "linear": "linear",

@@ -406,17 +406,18 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
 
 
 def card_tables(dataset: Any) -> list[Table]:
-    """The dataset card: test-split statistics beside the paper's Table IV, tracking quality
-    beside Table II (different metrics: ours MOTA/MOTP/IDF1 of the simulated tracker)."""
+    """The dataset card: test-split statistics beside the paper's Table IV, detection and
+    tracking quality beside Table II (blank for datasets built before Table II was measured)."""
     from t2fpv_bench.dataset.card import PAPER_TABLE_IV
 
     stats = dataset.stats
     t4 = Table(["fold", "egos", "paper egos", "detections", "paper dets", "det history error",
                 "paper Det MSE", "FPV error rate", "paper FPV rate"],
                title="test splits beside the paper's Table IV")
-    t2 = Table(["fold", "MOTA", "MOTP (m)", "IDF1", "ID switches", "paper AP_2D",
-                "paper AP_BEV", "paper AMOTA", "paper AMOTP"],
-               title="tracking quality (ours, simulated perception) beside the paper's Table II")
+    t2 = Table(["fold", "AP_2D", "paper AP_2D", "AP_BEV", "paper AP_BEV", "AMOTA",
+                "paper AMOTA", "AMOTP (m)", "paper AMOTP", "MOTA", "IDF1", "ID switches"],
+               title="detection and tracking quality (ours, simulated perception) beside the "
+               "paper's Table II")
     for f in FOLDS:
         s = stats.get(f, {}).get("test", {})
         p = PAPER_TABLE_IV[f]
@@ -424,8 +425,9 @@ def card_tables(dataset: Any) -> list[Table]:
                s.get("det_hist_ade"), p["det_hist_ade"], s.get("fpv_error_rate"),
                p["fpv_error_rate"])
         q = PAPER_TABLE_II[f]
-        t2.add(f, s.get("mota"), s.get("motp"), s.get("idf1"), s.get("id_switches"),
-               q["ap_2d"], q["ap_bev"], q["amota"], q["amotp"])
+        t2.add(f, s.get("ap_2d"), q["ap_2d"], s.get("ap_bev"), q["ap_bev"], s.get("amota"),
+               q["amota"], s.get("amotp"), q["amotp"], s.get("mota"), s.get("idf1"),
+               s.get("id_switches"))
     return [t4, t2]
 
 

@@ -511,3 +511,31 @@ def test_values_sha256_ignores_formatting_but_not_values():
     moved = parse_split_text(text.replace("1.6", "1.7"), "a.txt")
     renumbered = parse_split_text(text.replace("\t2\t", "\t3\t"), "a.txt")
     assert len({values_sha256(a), values_sha256(moved), values_sha256(renumbered)}) == 3
+
+
+def test_association_does_not_depend_on_detection_order() -> None:
+    win, step, xy, who = walkers_detections(windows=2)
+    base = track_windows(win, step, xy, np.zeros(len(win)), 2, 0.4, P)
+    perm = np.random.default_rng(3).permutation(len(win))
+    shuffled = track_windows(win[perm], step[perm], xy[perm], np.zeros(len(win)), 2, 0.4, P)
+    # the same tracks (as sets of points per window), whatever order the detector listed them
+    def tracks(t):
+        return sorted((int(w), tuple(np.round(p[:, 1], 3))) for w, p in zip(t.window, t.xy,
+                                                                           strict=True))
+    assert tracks(base) == tracks(shuffled)
+
+
+def test_association_prefers_the_overlapping_detection_to_a_nearby_one() -> None:
+    """A walker along y = 0 and, from step 3 on, a second detection 0.35 m to its side (a
+    duplicate or a neighbour): the existing track keeps the detection that overlaps its
+    prediction best, so its (Kalman-filtered) points stay on y = 0."""
+    rows = [(0, k, 0.5 * k, 0.0) for k in range(8)]
+    rows += [(0, k, 0.5 * k + 0.05, 0.35) for k in range(3, 8)]
+    rng = np.random.default_rng(0)
+    rows = [rows[i] for i in rng.permutation(len(rows))]
+    a = np.array(rows)
+    trk = track_windows(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:4],
+                        np.zeros(len(a)), 1, 0.4, P)
+    first = int(np.argmax(~np.isnan(trk.xy[:, 0, 0])))  # the track alive from step 0
+    np.testing.assert_allclose(trk.xy[first, :, 1], 0.0, atol=1e-6)
+    np.testing.assert_allclose(trk.xy[first, :, 0], 0.5 * np.arange(8), atol=0.2)  # filtered

@@ -10,8 +10,10 @@ import pytest
 from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.runs import RunConfig, run
 
-#: Recorded with the code of commit c3e724a (before the `runs` package existed).
-TINY_HASH = "6f02936351841be6de25ce0fb4c24c891d8064f8f31297a7574a575da8f4ea38"
+#: Recorded with the code of commit c3e724a (before the `runs` package existed).  The tiny
+#: dataset's arrays are unchanged since; its content hash moved (6f029363... -> 3c4c13f8...)
+#: when dataset format 2 made the hash cover every manifest field.
+TINY_HASH = "3c4c13f86eb85b17df0e2f0f0856d428277e10f05645f3667561556d33d37aaa"
 PINNED = {  # fold: (min_ade, min_fde, final history error over all points)
     "eth": (7.011703964905998, 13.062487745982779, 0.7824737187188189),
     "hotel": (8.87179729570455, 16.25055567258623, 1.0576447945639422),
