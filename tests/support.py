@@ -357,12 +357,12 @@ def npz_members(path: Path) -> dict[str, bytes]:
 
 def rehash_manifest(root: Path) -> None:
     """Rewrite a dataset's manifest so its file hashes and content_hash match the files."""
-    from t2fpv_bench.dataset.format import MANIFEST, canonical_hash
+    from t2fpv_bench.dataset.format import MANIFEST, content_hash
     from t2fpv_bench.raw import sha256_file
 
     manifest = json.loads((root / MANIFEST).read_text())
     manifest["files"] = {rel: sha256_file(root / rel) for rel in manifest["files"]}
-    manifest["content_hash"] = canonical_hash(manifest["files"])
+    manifest["content_hash"] = content_hash(manifest)
     (root / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
 
 

@@ -42,7 +42,8 @@ def test_render_writes_png_and_json(raw_dir: Path, tmp_path: Path, case, capsys)
     img = cv2.imread(str(out))
     assert img.shape == (480, 640 + 480, 3)
     assert len(summary["visible_pixels"]) == 3  # this ego sees three pedestrians
-    assert len(summary["detections"]) == 2  # and detects two: the loop below has work
+    assert len(summary["detections"]) == 3  # and detects all three (detector v2): the loop
+    # below has work
     # every detected pedestrian is drawn in the segmentation with a box inside the image
     for det in summary["detections"]:
         x0, y0, x1, y1 = det["box"]

@@ -24,8 +24,14 @@ def test_content_hash_is_the_documented_canonical_json() -> None:
 
 
 def test_built_manifest_hash_follows_the_doc(tiny_ds: Path) -> None:
+    # docs/dataset-format.md (format 2): the canonical JSON of the manifest without
+    # content_hash, raw_files and package_version
     manifest = json.loads((tiny_ds / MANIFEST).read_text())
-    text = json.dumps(manifest["files"], sort_keys=True, separators=(",", ":"))
+    assert manifest["format_version"] == 2
+    covered = {k: v for k, v in manifest.items()
+               if k not in ("content_hash", "raw_files", "package_version")}
+    assert {"source", "seed", "params", "raw_values", "files", "stats"} <= set(covered)
+    text = json.dumps(covered, sort_keys=True, separators=(",", ":"))
     assert manifest["content_hash"] == hashlib.sha256(text.encode()).hexdigest()
     assert Dataset.open(tiny_ds).content_hash == manifest["content_hash"]
 
@@ -41,8 +47,9 @@ def test_manifest_whose_content_hash_does_not_match_is_refused(tiny_ds: Path, tm
     before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
     with pytest.raises(DatasetError) as exc:
         read_manifest(root)
-    assert str(exc.value) == (f"{root / MANIFEST}: content_hash does not match the listed "
-                              "file hashes")
+    assert str(exc.value) == (f"{root / MANIFEST}: content_hash does not match the "
+                              "manifest's data fields (files, source, seed, params, raw_values, "
+                              "stats, ...); the manifest or the files were edited")
     with pytest.raises(DatasetError, match="content_hash does not match"):
         Dataset.open(root)
     rc = main(["stats", str(root)])
