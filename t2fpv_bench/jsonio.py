@@ -57,3 +57,18 @@ def content_sha256(value: Any) -> str:
     """sha256 (hex) of ``value``'s canonical JSON (sorted keys): a fingerprint of a
     configuration."""
     return hashlib.sha256(json.dumps(plain(value), sort_keys=True).encode()).hexdigest()
+
+
+def schema_problem(obj: Any, schema: dict[str, Any]) -> str | None:
+    """``field <path>: <message>`` for the first place (in path order) where ``obj`` breaks
+    the JSON Schema ``schema`` (draft 2020-12, formats checked), or None when it conforms."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(
+        schema, format_checker=jsonschema.Draft202012Validator.FORMAT_CHECKER)
+    errors = sorted(validator.iter_errors(obj), key=lambda e: [str(p) for p in e.absolute_path])
+    if not errors:
+        return None
+    err = errors[0]
+    path = "/".join(str(p) for p in err.absolute_path) or "(top level)"
+    return f"field {path}: {err.message}"

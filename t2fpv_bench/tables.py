@@ -129,6 +129,16 @@ _LATEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"
           "^": r"\textasciicircum{}"}
 
 
+def format_duration(seconds: float) -> str:
+    """A short duration for people: ``40s``, ``12m30s``, ``1h05m``."""
+    s = int(round(seconds))
+    if s >= 3600:
+        return f"{s // 3600}h{s % 3600 // 60:02d}m"
+    if s >= 60:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s}s"
+
+
 def plural(n: int, word: str, words: str | None = None) -> str:
     """``1 agent``, ``2 agents`` (``words``: an irregular plural)."""
     return f"{n:,} {word}" if n == 1 else f"{n:,} {words or word + 's'}"

@@ -15,3 +15,14 @@ def add_folds_argument(p: argparse.ArgumentParser, default_help: str) -> None:
     p.add_argument("--folds", "--fold", dest="folds", nargs="+", action="extend",
                    choices=FOLDS, metavar="FOLD", default=None,
                    help=f"folds ({' '.join(FOLDS)}); default: {default_help}")
+
+
+def add_output_arguments(p: argparse.ArgumentParser,
+                         json_help: str = "print one JSON object") -> None:
+    """The output options of every command that prints tables: ``--json`` (the whole result,
+    for scripts) and ``--format`` (the tables as text, Markdown, CSV, LaTeX or JSON)."""
+    from t2fpv_bench.tables import FORMATS
+
+    p.add_argument("--json", action="store_true", help=json_help)
+    p.add_argument("--format", choices=FORMATS, default="text",
+                   help="table format: text (default), md, csv, tex or json")

@@ -13,9 +13,8 @@ import argparse
 import json
 import sys
 
-from t2fpv_bench.commands import add_folds_argument
+from t2fpv_bench.commands import add_folds_argument, add_output_arguments
 from t2fpv_bench.raw import SPLITS
-from t2fpv_bench.tables import FORMATS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,10 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", required=True, metavar="DIR", help="built dataset directory")
     add_folds_argument(p, "the folds present in the file")
     p.add_argument("--split", default="test", choices=SPLITS, help="split to score (test)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="table format: text (default), md, csv, tex or json (the tables only; "
-                   "--json prints the whole result)")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

@@ -7,8 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from t2fpv_bench.commands import add_folds_argument
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_folds_argument, add_output_arguments
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -77,9 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("runs"),
                    help="directory of the run directories (default runs, as `t2fpv-bench run`)")
     p.add_argument("--no-progress", action="store_true", help="no status line")
-    p.add_argument("--json", action="store_true", help="print only the grid summary (JSON)")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="format of the summary table (text, md, csv, tex, json)")
+    add_output_arguments(p, json_help='print only the grid summary (JSON)')
     p.set_defaults(func=handle)
 
 

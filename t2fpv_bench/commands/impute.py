@@ -11,8 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.commands import add_folds_argument
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_folds_argument, add_output_arguments
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -33,8 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--format", choices=FORMATS, default="text", help="table format")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

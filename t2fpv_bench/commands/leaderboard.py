@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_output_arguments
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,10 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("submissions", nargs="?", default="submissions", metavar="DIR",
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
-    p.add_argument("--json", action="store_true", help="print the leaderboard as JSON")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="table format of the printed ranking: text (default), md, csv, tex, "
-                   "json")
+    add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_output_arguments
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,10 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--title", help="page title")
     p.add_argument("--out", default="report.html", metavar="FILE",
                    help="output file (report.html)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="table format of the printed summary: text (default), md, csv, tex, "
-                   "json")
+    add_output_arguments(p, json_help='print the summary as JSON')
     p.set_defaults(func=run)
 
 

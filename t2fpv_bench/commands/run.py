@@ -7,8 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from t2fpv_bench.commands import add_folds_argument
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_folds_argument, add_output_arguments
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -53,9 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1; recorded, numbers depend on it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print only the result record (JSON)")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="format of the per-fold table (text, md, csv, tex, json)")
+    add_output_arguments(p, json_help='print only the result record (JSON)')
     p.set_defaults(func=handle)
 
 

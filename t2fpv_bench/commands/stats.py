@@ -5,16 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.tables import FORMATS
+from t2fpv_bench.commands import add_output_arguments
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``stats``."""
     p = sub.add_parser("stats", help="show a dataset's card (Table IV statistics per split)")
     p.add_argument("dir", metavar="DIR", help="dataset directory")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="table format: text (default), md, csv, tex, json")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

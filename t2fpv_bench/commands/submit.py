@@ -18,7 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.tables import FORMATS, Table
+from t2fpv_bench.commands import add_output_arguments
+from t2fpv_bench.tables import Table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,9 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="replace an entry of the same name")
     p.add_argument("--verify", metavar="ENTRY", help="entry file to verify")
     p.add_argument("--predictions", metavar="PRED.npz", help="predictions file (--verify)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--format", choices=FORMATS, default="text",
-                   help="table format: text (default), md, csv, tex or json")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

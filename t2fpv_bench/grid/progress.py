@@ -11,15 +11,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TextIO
 
-
-def format_seconds(seconds: float) -> str:
-    """``1h05m``, ``12m30s``, ``40s``."""
-    s = int(round(seconds))
-    if s >= 3600:
-        return f"{s // 3600}h{s % 3600 // 60:02d}m"
-    if s >= 60:
-        return f"{s // 60}m{s % 60:02d}s"
-    return f"{s}s"
+from t2fpv_bench.tables import format_duration
 
 
 class GridProgress:
@@ -62,7 +54,7 @@ class GridProgress:
             if cell is not None:
                 self._failed_cells.add(cell)
             self.note(f"grid: FAILED {label}: {error}")
-        self._show(event=True, last=f"{label} ({format_seconds(seconds)})")
+        self._show(event=True, last=f"{label} ({format_duration(seconds)})")
 
     def cell_done(self, cell: str) -> None:
         """Every task of ``cell`` succeeded and its record is written."""
@@ -97,8 +89,8 @@ class GridProgress:
         failed = f", {c['failed']} failed" if c["failed"] else ""
         return (f"grid: cells {c['done']} done, {c['running']} running, {c['left']} left"
                 f"{failed} | tasks {c['finished']}/{c['total']} | "
-                f"{format_seconds(self.clock() - self.start_time)} elapsed, ETA "
-                f"{'--' if eta is None else format_seconds(eta)}")
+                f"{format_duration(self.clock() - self.start_time)} elapsed, ETA "
+                f"{'--' if eta is None else format_duration(eta)}")
 
     # ------------------------------------------------------------------ output
     def _show(self, event: bool, last: str = "") -> None:

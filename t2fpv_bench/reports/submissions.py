@@ -58,15 +58,11 @@ def submission_schema() -> dict[str, Any]:
 
 def validate_submission(obj: Any, where: str) -> None:
     """Raise :class:`EntryError` naming the first offending field of an external entry."""
-    import jsonschema
+    from t2fpv_bench.jsonio import schema_problem
 
-    validator = jsonschema.Draft202012Validator(
-        submission_schema(), format_checker=jsonschema.Draft202012Validator.FORMAT_CHECKER)
-    errors = sorted(validator.iter_errors(obj), key=lambda e: list(e.absolute_path))
-    if errors:
-        err = errors[0]
-        path = "/".join(str(p) for p in err.absolute_path) or "(top level)"
-        raise EntryError(f"{where}: field {path}: {err.message} (the submission schema: "
+    problem = schema_problem(obj, submission_schema())
+    if problem:
+        raise EntryError(f"{where}: {problem} (the submission schema: "
                          "t2fpv_bench/reports/schema/submission.schema.json)")
 
 

@@ -115,14 +115,3 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
                                                  (("imputer", imputer),
                                                   ("predictor", predictor))}}
-
-
-def format_duration(seconds: float) -> str:
-    """``2 h 05 min``, ``12 min``, ``40 s``."""
-    seconds = int(round(seconds))
-    if seconds >= 3600:
-        return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
-    if seconds >= 60:
-        return f"{seconds // 60} min"
-    return f"{seconds} s"
-

@@ -173,7 +173,8 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
 def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
               settings: StageSettings, config: RunConfig) -> dict[str, Any]:
     """The run's estimated time, printed (with a hint when it is long) when progress is on."""
-    from t2fpv_bench.runs.estimate import estimate_run, format_duration
+    from t2fpv_bench.runs.estimate import estimate_run
+    from t2fpv_bench.tables import format_duration
 
     imp = plugins.classes["imputer"]
     imp_settings = None

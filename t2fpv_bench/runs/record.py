@@ -40,15 +40,12 @@ def record_schema() -> dict[str, Any]:
 def validate_record(obj: Any, where: str) -> None:
     """Raise :class:`RecordError` naming the first offending field of ``obj`` (a run record
     as a dict), or return when it conforms."""
-    import jsonschema
+    from t2fpv_bench.jsonio import schema_problem
 
-    validator = jsonschema.Draft202012Validator(record_schema())
-    errors = sorted(validator.iter_errors(obj), key=lambda e: list(e.absolute_path))
-    if errors:
-        err = errors[0]
-        path = "/".join(str(p) for p in err.absolute_path) or "(top level)"
-        raise RecordError(f"{where}: field {path}: {err.message} (the run record schema "
-                          f"version {SCHEMA_VERSION}: t2fpv_bench/runs/schema)")
+    problem = schema_problem(obj, record_schema())
+    if problem:
+        raise RecordError(f"{where}: {problem} (the run record schema version "
+                          f"{SCHEMA_VERSION}: t2fpv_bench/runs/schema)")
 
 
 @dataclass

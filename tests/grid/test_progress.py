@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import io
 
-from t2fpv_bench.grid.progress import GridProgress, format_seconds
+from t2fpv_bench.grid.progress import GridProgress
+from t2fpv_bench.tables import format_duration
 
 
 class Clock:
@@ -50,4 +51,4 @@ def test_disabled_prints_nothing():
 
 
 def test_format_seconds():
-    assert [format_seconds(s) for s in (40, 750, 3900)] == ["40s", "12m30s", "1h05m"]
+    assert [format_duration(s) for s in (40, 750, 3900)] == ["40s", "12m30s", "1h05m"]
