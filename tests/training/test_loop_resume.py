@@ -47,7 +47,10 @@ def _stage(ckpt: Path, fingerprint: str = "cfg", stop_at_step: int | None = None
             raise Stop
         return {"noisy": model.loss()}
 
-    result = train_stage({"noisy": model}, SCENES, step, lambda: float(model.w.abs().sum()),
+    def score() -> float:
+        return float(model.w.detach().abs().sum())
+
+    result = train_stage({"noisy": model}, SCENES, step, score,
                          SETTINGS, seed=0, checkpoint=ckpt, fingerprint=fingerprint,
                          where="fold eth", progress=False)
     return model, result
