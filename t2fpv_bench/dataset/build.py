@@ -16,7 +16,6 @@ import os
 import shutil
 import signal
 import sys
-import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,11 +24,6 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench import __version__
-
-try:  # POSIX: partial directories of running builds are marked by a lock the OS releases
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: stale partial dirs are judged by age only
-    fcntl = None  # type: ignore[assignment]
 from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.dataset import balance
 from t2fpv_bench.dataset.assemble import (
@@ -51,6 +45,7 @@ from t2fpv_bench.dataset.format import (
     content_hash,
 )
 from t2fpv_bench.dataset.npzio import write_npz
+from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
 from t2fpv_bench.dataset.table2 import (
     AMOTA_DIST,
     IOU_MIN,
@@ -79,10 +74,6 @@ CHUNK = 1024
 #: Most windows scored by the tracker metrics as one motmetrics sequence (speed only: the counts
 #: of a group equal the sums of its windows' counts).
 EVAL_GROUP = 32
-#: Lock file inside a partial build directory, held by the build writing it.
-PARTIAL_LOCK = ".lock"
-#: A partial directory without a lock file counts as stale after this many idle seconds.
-STALE_AFTER_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -287,58 +278,6 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _lock_partial(tmp: Path) -> Any:
-    """Mark ``tmp`` as the partial directory of a running build: an exclusive lock on
-    ``tmp/.lock`` that the OS drops when this process ends, however it ends (SIGKILL too).
-    Return the open lock file (keep it open while building)."""
-    fh = open(tmp / PARTIAL_LOCK, "w")  # noqa: SIM115 - held for the whole build
-    fh.write(f"{os.getpid()}\n")
-    fh.flush()
-    if fcntl is not None:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    return fh
-
-
-def _partial_is_stale(path: Path, now: float) -> bool:
-    """True when no running build owns the partial directory ``path``: its lock file is not
-    locked, or (no lock file, e.g. an older build, or no ``fcntl``) it is untouched for
-    :data:`STALE_AFTER_S` seconds."""
-    lock = path / PARTIAL_LOCK
-    if fcntl is None or not lock.is_file():
-        return now - path.stat().st_mtime > STALE_AFTER_S
-    try:
-        fd = os.open(lock, os.O_RDONLY)  # never creates it (a finishing build removes it)
-    except OSError:
-        return False  # gone meanwhile: its build is just renaming it into place
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return False  # held (BlockingIOError): a build is writing there now
-    finally:
-        os.close(fd)
-    return True
-
-
-def clean_stale_partials(parent: str | os.PathLike[str]) -> list[Path]:
-    """Remove the ``.<name>.partial-*`` directories in ``parent`` left by builds that were
-    killed (SIGKILL, power loss) before they could clean up; return those removed.  The
-    partial directory of a build still running is never touched (see :func:`_lock_partial`).
-    """
-    parent = Path(parent)
-    if not parent.is_dir():
-        return []
-    removed = []
-    now = time.time()
-    for path in sorted(parent.glob(".*.partial-*")):
-        try:
-            if path.is_dir() and not path.is_symlink() and _partial_is_stale(path, now):
-                shutil.rmtree(path)
-                removed.append(path)
-        except OSError:  # vanished meanwhile, or not ours to delete: leave it
-            continue
-    return removed
-
-
 def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
                   scenes: dict[str, Scenes], union_index: dict[str, np.ndarray]
                   ) -> dict[str, np.ndarray]:
@@ -447,7 +386,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
     tmp.mkdir()
-    lock = _lock_partial(tmp)
+    lock = lock_partial(tmp)
     done = False
     try:
         files: dict[str, str] = {}

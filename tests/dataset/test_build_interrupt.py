@@ -12,15 +12,16 @@ from pathlib import Path
 
 import pytest
 
-from t2fpv_bench.dataset import build as build_mod
-from t2fpv_bench.dataset.build import build_dataset, clean_stale_partials
+from t2fpv_bench.dataset import partial as build_mod
+from t2fpv_bench.dataset.build import build_dataset
+from t2fpv_bench.dataset.partial import clean_stale_partials
 from tests.dataset.test_build import make_raw
 
 REPO = Path(__file__).resolve().parents[2]
 
 _SLOW_BUILD = """
 import sys
-from t2fpv_bench.dataset import build
+from t2fpv_bench.dataset import partial
 from tests import support
 build._run_unit = support.slow_unit
 from t2fpv_bench.cli import main
@@ -31,10 +32,10 @@ sys.exit(main(["build", "--raw", sys.argv[1], "--out", sys.argv[2], "--source", 
 _HOLD_PARTIAL = """
 import sys, time
 from pathlib import Path
-from t2fpv_bench.dataset import build
+from t2fpv_bench.dataset import partial
 tmp = Path(sys.argv[1])
 tmp.mkdir()
-lock = build._lock_partial(tmp)
+lock = partial.lock_partial(tmp)
 (tmp / "eth").mkdir()
 print("ready", flush=True)
 time.sleep(120)

@@ -1,0 +1,291 @@
+"""The report's tables: the paper's Table III layout, medians and miss rate, ego against
+detections, missing-history slices, history error, the CoFE effect with its bootstrap interval,
+the dataset card and provenance."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.reports.agents import MISS_DISTANCE, AgentErrors, bootstrap_mean, fold_errors
+from t2fpv_bench.reports.html import HtmlTable
+from t2fpv_bench.reports.methods import (
+    Method,
+    Run,
+    _pm,
+    _stat,
+    _test,
+    method_average,
+)
+from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, paper_cell
+from t2fpv_bench.tables import Table
+
+
+def table3_tables(methods: list[Method]) -> list[HtmlTable]:
+    """Per predictor (and profile): rows imputer x CoFE, columns the five folds and the
+    average as ``minADE / minFDE`` (± std over seeds); the better of with and without CoFE
+    (lower minADE) in bold; the paper's average beside."""
+    out = []
+    keys = list(dict.fromkeys((m.predictor, m.profile) for m in methods))
+    for pred, profile in keys:
+        ms = [m for m in methods if m.predictor == pred and m.profile == profile]
+        cols = ["imputer", "CoFE", "seeds", *FOLDS, "Avg", "paper Avg"]
+        name = DISPLAY.get(pred, pred)
+        t = Table(cols, title=f"{name} (profile {profile}): minADE / minFDE, metres")
+        ades: list[list[float | None]] = []
+        for m in ms:
+            cells, row_ade = [], []
+            for f in FOLDS:
+                a = _stat(m.fold_values(f, _test("min_ade")))
+                d = _stat(m.fold_values(f, _test("min_fde")))
+                cells.append("-" if a[0] is None else f"{_pm(*a)} / {_pm(*d)}")
+                row_ade.append(a[0])
+            a, d = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
+            star = "" if len(m.common_folds) == len(FOLDS) else "*"
+            cells.append("-" if a[0] is None else f"{_pm(*a)} / {_pm(*d)}{star}")
+            row_ade.append(a[0])
+            cell = paper_cell(m.runs[0].record["plugins"])
+            opts = m.runs[0].record.get("plugin_options", {})
+            faithful = cell is not None and not any(opts.get(k) for k in opts)
+            paper = PAPER_TABLE_III[cell] if faithful else None
+            t.add(DISPLAY.get(m.imputer, m.imputer), "yes" if m.cofe else "no",
+                  ",".join(map(str, m.seeds)), *cells,
+                  "-" if paper is None else f"{paper[0]:.2f} / {paper[1]:.2f}")
+            ades.append(row_ade)
+        bold = set()
+        for i, m in enumerate(ms):
+            twin = [j for j, o in enumerate(ms) if o.imputer == m.imputer and o.cofe != m.cofe]
+            for c in range(len(FOLDS) + 1):
+                mine = ades[i][c]
+                if mine is None:
+                    continue
+                if all(ades[j][c] is None or mine <= ades[j][c] for j in twin) and twin:
+                    bold.add((i, 3 + c))
+        if any(len(m.common_folds) != len(FOLDS) for m in ms):
+            t.notes.append("* average over the folds every seed finished, not all five")
+        t.notes.append("bold: the better (lower minADE) of with and without CoFE; ± is the "
+                       "standard deviation over seeds")
+        out.append(HtmlTable(t, bold=bold, id=f"table3-{pred}-{profile}"))
+    return out
+
+
+def summary_table(methods: list[Method]) -> Table:
+    """One row per method: averages and the paper's number (what ``report`` prints)."""
+    t = Table(["method", "profile", "seeds", "folds", "minADE", "minFDE", "std ADE",
+               "paper ADE", "paper FDE"], title="runs in the report (averages over folds)")
+    for m in methods:
+        a, d = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
+        cell = paper_cell(m.runs[0].record["plugins"])
+        paper = PAPER_TABLE_III.get(cell) if cell else None
+        t.add(m.label, m.profile, ",".join(map(str, m.seeds)), " ".join(m.common_folds),
+              a[0], d[0], a[1], paper[0] if paper else None, paper[1] if paper else None)
+    return t
+
+
+def _avg_over_folds(m: Method, getter: Any) -> float | None:
+    """Plain mean over the common folds of the mean over seeds."""
+    vals = []
+    for f in m.common_folds:
+        v = m.fold_values(f, getter)
+        if len(v) != len(m.runs):
+            return None
+        vals.append(float(np.mean(v)))
+    return float(np.mean(vals)) if vals else None
+
+
+def ego_table(methods: list[Method]) -> Table:
+    """Ego rows against detection rows: minADE / minFDE and counts."""
+    t = Table(["method", "profile", "egos", "detections", "ego minADE", "ego minFDE",
+               "det minADE", "det minFDE", "all minADE"],
+              title="ego vs detections (mean over seeds, then over folds)")
+    for m in methods:
+        r0 = m.runs[0]
+        egos = sum(int(r0.folds[f]["test"].get("num_ego") or 0) for f in m.common_folds)
+        dets = sum(int(r0.folds[f]["test"].get("num_dets") or 0) for f in m.common_folds)
+        t.add(m.label, m.profile, egos, dets,
+              *[_avg_over_folds(m, _test(k)) for k in ("ego_min_ade", "ego_min_fde",
+                                                       "det_min_ade", "det_min_fde",
+                                                       "min_ade")])
+    return t
+
+
+def slices_table(methods: list[Method]) -> Table:
+    """minADE per missing-history slice (fraction of the 8 history points missing)."""
+    labels = list(next(iter(methods[0].runs[0].folds.values()))["test"].get("slices", {}))
+    cols = ["method", "profile"]
+    for lab in labels:
+        cols += [f"{lab} n", f"{lab} minADE"]
+    t = Table(cols, title="by fraction of missing history points: agents and minADE")
+    for m in methods:
+        r0 = m.runs[0]
+        cells: list[Any] = []
+        for lab in labels:
+            n = sum(int(r0.folds[f]["test"]["slices"][lab]["count"]) for f in m.common_folds)
+            cells += [n, _avg_over_folds(m, lambda fr, lab=lab: fr["test"]["slices"][lab][
+                "min_ade"])]
+        t.add(m.label, m.profile, *cells)
+    return t
+
+
+def history_table(methods: list[Method]) -> Table:
+    """History error (mean distance to the GT history, metres) of the imputed history and of
+    the final one (after the corrector), over all points and over the missing ones."""
+    t = Table(["method", "profile", "imputed all", "imputed missing", "final all",
+               "final missing", "change (missing)"],
+              title="history error before and after correction (mean over seeds and folds)")
+    for m in methods:
+        vals = [_avg_over_folds(m, lambda fr, s=s, k=k: fr["history_error"][s].get(k))
+                for s in ("imputed", "final") for k in ("all", "missing")]
+        change = None if vals[1] is None or vals[3] is None else vals[3] - vals[1]
+        t.add(m.label, m.profile, *vals, change)
+    return t
+
+
+def errors_table(methods: list[Method], miss: dict[str, float | None]) -> Table:
+    """Means, medians and the miss rate at 2 m (share of agents whose minFDE is over 2 m)."""
+    t = Table(["method", "profile", "minADE", "minFDE", "median ADE", "median FDE",
+               f"miss rate @{MISS_DISTANCE:g} m"],
+              title="means, medians and miss rate (mean over seeds, then over folds)")
+    for m in methods:
+        t.add(m.label, m.profile,
+              *[_avg_over_folds(m, _test(k)) for k in ("min_ade", "min_fde", "median_ade",
+                                                       "median_fde")], miss.get(m.key))
+    if not miss:
+        t.notes.append("the miss rate needs the per-agent errors: pass --dataset")
+    return t
+
+
+class AgentCache:
+    """Per-agent errors of (run, fold), computed once."""
+
+    def __init__(self, dataset: Any):
+        self.dataset = dataset
+        self._cache: dict[tuple[str, str], AgentErrors] = {}
+
+    def get(self, run: Run, fold: str) -> AgentErrors:
+        key = (str(run.dir), fold)
+        if key not in self._cache:
+            split = self.dataset.split(fold, "test")
+            self._cache[key] = fold_errors(run.dir, run.folds[fold], split)
+        return self._cache[key]
+
+
+def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | None]:
+    """Miss rate per method: mean over seeds, then over the common folds."""
+    out = {}
+    for m in methods:
+        per_fold = [float(np.mean([agents.get(r, f).miss_rate() for r in m.runs]))
+                    for f in m.common_folds]
+        out[m.key] = float(np.mean(per_fold)) if per_fold else None
+    return out
+
+
+def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:
+    """(without, with) CoFE pairs: same predictor, imputer and profile."""
+    pairs = []
+    for m in methods:
+        if m.cofe:
+            continue
+        for o in methods:
+            if o.cofe and (o.predictor, o.imputer, o.profile) == (m.predictor, m.imputer,
+                                                                  m.profile):
+                pairs.append((m, o))
+    return pairs
+
+
+def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
+                ) -> tuple[Table, list[dict[str, Any]]]:
+    """The CoFE effect per combination: minADE with CoFE minus without, paired over the same
+    test agents and the same seeds, with a scene bootstrap 95 % interval (needs ``agents``)."""
+    t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
+              title="CoFE effect: minADE with minus without CoFE (m), mean [95 % interval]")
+    data = []
+    for without, with_ in pairs:
+        seeds = sorted(set(without.seeds) & set(with_.seeds))
+        cells: list[Any] = []
+        diffs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for f in FOLDS:
+            runs = [(next(r for r in without.runs if r.seed == s),
+                     next(r for r in with_.runs if r.seed == s)) for s in seeds]
+            runs = [(a, b) for a, b in runs if f in a.folds and f in b.folds]
+            if not runs:
+                continue
+            if agents is None:
+                diffs[f] = (np.array([b.folds[f]["test"]["min_ade"] - a.folds[f]["test"][
+                    "min_ade"] for a, b in runs]), np.array([]))
+                continue
+            d = np.mean([agents.get(b, f).ade - agents.get(a, f).ade for a, b in runs],
+                        axis=0)
+            diffs[f] = (d, agents.get(runs[0][0], f).scene)
+        if agents is not None and diffs:
+            boot = bootstrap_mean(diffs)
+            for f in FOLDS:
+                b = boot["folds"].get(f)
+                cells.append("-" if b is None else
+                             f"{b['mean']:+.3f} [{b['lo']:+.3f}, {b['hi']:+.3f}]")
+            avg = boot["average"]
+            cells.append("-" if avg is None else
+                         f"{avg['mean']:+.3f} [{avg['lo']:+.3f}, {avg['hi']:+.3f}]")
+            data.append({"predictor": without.predictor, "imputer": without.imputer,
+                         "seeds": seeds, **boot})
+        else:
+            means = {f: float(np.mean(v[0])) for f, v in diffs.items()}
+            cells += [f"{means[f]:+.3f}" if f in means else "-" for f in FOLDS]
+            cells.append(f"{np.mean(list(means.values())):+.3f}" if len(means) > 1 else "-")
+        t.add(DISPLAY.get(without.predictor, without.predictor),
+              DISPLAY.get(without.imputer, without.imputer), without.profile,
+              ",".join(map(str, seeds)) or "-", *cells)
+    if agents is None:
+        t.notes.append("differences of the recorded means only; the paired bootstrap needs "
+                       "--dataset")
+    else:
+        t.notes.append("negative: CoFE lowers the error. Per-agent differences averaged over "
+                       "the paired seeds; the interval resamples test scenes (1,000 draws); "
+                       "Avg resamples every fold and averages the fold means")
+    return t, data
+
+
+def card_tables(dataset: Any) -> list[Table]:
+    """The dataset card: test-split statistics beside the paper's Table IV, detection and
+    tracking quality beside Table II (blank for datasets built before Table II was measured)."""
+    from t2fpv_bench.dataset.card import PAPER_TABLE_IV
+
+    stats = dataset.stats
+    t4 = Table(["fold", "egos", "paper egos", "detections", "paper dets", "det history error",
+                "paper Det MSE", "FPV error rate", "paper FPV rate"],
+               title="test splits beside the paper's Table IV")
+    t2 = Table(["fold", "AP_2D", "paper AP_2D", "AP_BEV", "paper AP_BEV", "AMOTA",
+                "paper AMOTA", "AMOTP (m)", "paper AMOTP", "MOTA", "IDF1", "ID switches"],
+               title="detection and tracking quality (ours, simulated perception) beside the "
+               "paper's Table II")
+    for f in FOLDS:
+        s = stats.get(f, {}).get("test", {})
+        p = PAPER_TABLE_IV[f]
+        t4.add(f, s.get("num_ego"), p["num_ego"], s.get("num_dets"), p["num_dets"],
+               s.get("det_hist_ade"), p["det_hist_ade"], s.get("fpv_error_rate"),
+               p["fpv_error_rate"])
+        q = PAPER_TABLE_II[f]
+        t2.add(f, s.get("ap_2d"), q["ap_2d"], s.get("ap_bev"), q["ap_bev"], s.get("amota"),
+               q["amota"], s.get("amotp"), q["amotp"], s.get("mota"), s.get("idf1"),
+               s.get("id_switches"))
+    return [t4, t2]
+
+
+def provenance_table(runs: list[Run]) -> Table:
+    """Per run: code, environment, profile, seed, wall time."""
+    t = Table(["run", "status", "seed", "profile", "version", "git commit", "python", "torch",
+               "numpy", "device", "threads", "folds", "train s", "test s"],
+              title="provenance", digits=1)
+    for r in runs:
+        rec = r.record
+        code, env = rec["code"], rec["environment"]
+        commit = str(code.get("git_commit") or "-")[:12] + (" (dirty)" if code.get(
+            "git_dirty") else "")
+        t.add(rec["run"], rec["status"], rec["seed"], rec["profile"]["name"],
+              code.get("package_version"), commit, env.get("python"), env.get("torch"),
+              env.get("numpy"), rec.get("device", env.get("device")), env.get("threads"),
+              " ".join(r.folds), float(sum(f["train_time_s"] for f in r.folds.values())),
+              float(sum(f["test_time_s"] for f in r.folds.values())))
+    return t
