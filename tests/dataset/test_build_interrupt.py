@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 _SLOW_BUILD = """
 import sys
-from t2fpv_bench.dataset import partial
+from t2fpv_bench.dataset import build
 from tests import support
 build._run_unit = support.slow_unit
 from t2fpv_bench.cli import main
