@@ -26,3 +26,19 @@ def add_output_arguments(p: argparse.ArgumentParser,
     p.add_argument("--json", action="store_true", help=json_help)
     p.add_argument("--format", choices=FORMATS, default="text",
                    help="table format: text (default), md, csv, tex or json")
+
+
+def add_plugin_option_arguments(p: argparse.ArgumentParser, kinds: tuple[str, ...]) -> None:
+    """``--<kind>-opt KEY=VALUE`` (repeatable) for each plugin kind; read them back with
+    :func:`plugin_options`."""
+    for kind in kinds:
+        p.add_argument(f"--{kind}-opt", action="append", default=None, metavar="KEY=VALUE",
+                       help=f"{kind} constructor option (repeatable; values read as JSON when "
+                       "they parse, else as text); recorded in the result")
+
+
+def plugin_options(args: argparse.Namespace, kinds: tuple[str, ...]) -> dict[str, dict]:
+    """kind -> the constructor options given with ``--<kind>-opt``."""
+    from t2fpv_bench.runs import parse_options
+
+    return {kind: parse_options(getattr(args, f"{kind}_opt"), f"--{kind}-opt") for kind in kinds}

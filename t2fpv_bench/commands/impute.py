@@ -11,7 +11,12 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.commands import add_folds_argument, add_output_arguments
+from t2fpv_bench.commands import (
+    add_folds_argument,
+    add_output_arguments,
+    add_plugin_option_arguments,
+    plugin_options,
+)
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -22,9 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--imputer", required=True, help="imputer name or pkg.module:Class")
     p.add_argument("--corrector", default=None, help="corrector name or pkg.module:Class")
-    for kind in ("imputer", "corrector"):
-        p.add_argument(f"--{kind}-opt", action="append", default=None, metavar="KEY=VALUE",
-                       help=f"{kind} constructor option (repeatable)")
+    add_plugin_option_arguments(p, ("imputer", "corrector"))
     p.add_argument("--dataset", required=True, metavar="DIR", help="built dataset directory")
     add_folds_argument(p, "all five")
     p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
@@ -39,13 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Handle ``impute``."""
     from t2fpv_bench.dataset import Dataset
-    from t2fpv_bench.runs import parse_options
     from t2fpv_bench.runs.imputation import evaluate_imputation, imputation_table
 
     result = evaluate_imputation(
         Dataset.open(args.dataset), args.imputer, args.corrector,
-        parse_options(args.imputer_opt, "--imputer-opt"),
-        parse_options(args.corrector_opt, "--corrector-opt"), args.folds, args.profile,
+        *plugin_options(args, ("imputer", "corrector")).values(), args.folds, args.profile,
         args.seed, args.threads, progress=not args.no_progress)
     if args.json:
         print(json.dumps(result, sort_keys=True, allow_nan=False, default=str))

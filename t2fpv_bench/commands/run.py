@@ -7,7 +7,12 @@ import json
 import sys
 from pathlib import Path
 
-from t2fpv_bench.commands import add_folds_argument, add_output_arguments
+from t2fpv_bench.commands import (
+    add_folds_argument,
+    add_output_arguments,
+    add_plugin_option_arguments,
+    plugin_options,
+)
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -28,10 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
                    help="CoFE training: faithful (reference: predictor gradient does not reach "
                    "CoFE; default) or e2e (true end-to-end); same as --corrector-opt mode=...")
-    for kind in ("imputer", "corrector", "predictor"):
-        p.add_argument(f"--{kind}-opt", action="append", default=None, metavar="KEY=VALUE",
-                       help=f"{kind} constructor option (repeatable; values read as JSON when "
-                       "they parse, else as text); recorded in the result")
+    add_plugin_option_arguments(p, ("imputer", "corrector", "predictor"))
     p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
                    help="training budget (default paper = reference hyperparameters)")
     add_folds_argument(p, "all five")
@@ -60,15 +62,14 @@ def config_from_args(args: argparse.Namespace) -> object:
     """The :class:`~t2fpv_bench.runs.RunConfig` the arguments describe."""
     from t2fpv_bench.errors import BenchError
     from t2fpv_bench.raw import FOLDS
-    from t2fpv_bench.runs import RunConfig, parse_options
+    from t2fpv_bench.runs import RunConfig
 
     corrector = args.corrector
     if args.cofe:
         if corrector not in (None, "cofe"):
             raise BenchError(f"--cofe and --corrector {corrector} contradict each other")
         corrector = "cofe"
-    options = {kind: parse_options(getattr(args, f"{kind}_opt"), f"--{kind}-opt")
-               for kind in ("imputer", "corrector", "predictor")}
+    options = plugin_options(args, ("imputer", "corrector", "predictor"))
     if args.cofe_mode is not None:
         if corrector != "cofe":
             raise BenchError("--cofe-mode needs --cofe")

@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-#: Typical wall time of a full default build on 2 cores (docs/running.md), for the user notice.
-TYPICAL_BUILD = "about 30 s to 2.5 min with 2 workers"
+#: Typical wall time of a full default build on 2 cores, for the user notice.
+TYPICAL_BUILD = "a few minutes with --workers 2 (488 s measured on 2 busy cores)"
 
 
 def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> str:
