@@ -4,13 +4,15 @@ Left: the instance segmentation of the other pedestrians (one colour each) with 
 the simulated detections (false positives in red).  Right: a top-down view around the ego
 (heading up) with the field-of-view cone, the GT positions of everyone present, the detections
 (crosses) and the tracks of the window whose last observed frame is this frame (when the ego is
-present in all its 8 frames).
+present in all its 8 frames), tracked with the Kalman noise the dataset uses for that file: the
+noise estimated from the train split of the file's fold.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from t2fpv_bench.errors import BenchError
@@ -48,13 +50,24 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(out, "--out", force=True)  # a picture may be replaced; checked up front
     from t2fpv_bench.perception import PerceptionParams
     from t2fpv_bench.perception.figure import find_raw_file, locate, render_scene, write_png_atomic
-    from t2fpv_bench.raw import read_split_file, resolve_raw_dir
+    from t2fpv_bench.raw import FOLDS, read_split_file, resolve_raw_dir
 
     raw_dir = resolve_raw_dir(args.raw)
     path, name = find_raw_file(raw_dir, args.file)
     traj = read_split_file(path, name)
     col, row = locate(traj, args.ego, args.frame)
-    picture, summary = render_scene(traj, col, row, PerceptionParams(), args.seed)
+    params = PerceptionParams()
+    noise, record = None, None
+    fold = name.split("/")[0]
+    if fold in FOLDS:
+        from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+
+        print(f"t2fpv-bench: estimating fold {fold}'s Kalman noise from its train split",
+              file=sys.stderr)
+        noise, record = read_fold_noise(raw_dir, fold, params, args.seed)
+    picture, summary = render_scene(traj, col, row, params, args.seed, noise)
+    if record is not None:
+        summary["kalman_noise"] = {"fold": fold, **record}
     write_png_atomic(out, picture)
     summary["out"] = str(out)
     if args.json:

@@ -43,6 +43,14 @@ def run(args: argparse.Namespace) -> int:
         if "ap_iou" in tr:
             print(f"Table II on the same windows: AP_2D / AP_BEV (%, IoU {tr['ap_iou']}, "
                   f"visible GT), AMOTA / AMOTP (m, nuScenes, {tr['amota_dist']} m gate); "
-                  "wrong_identity_share: detection rows following another pedestrian")
+                  "wrong_identity_share: detection rows whose points are mostly nearer another "
+                  "pedestrian's GT; wrong_source_share: rows whose track is mostly not the "
+                  "matched pedestrian's own detections")
+        kal = ds.manifest.get("params", {}).get("kalman_noise")
+        if kal:
+            print("tracker Kalman noise estimated per fold from its train split: " + "; ".join(
+                f"{fold} R sd {f['measurement_cov'][0][0] ** 0.5:.2f}/"
+                f"{f['measurement_cov'][1][1] ** 0.5:.2f} m, accel var {f['accel_var']:.3f}"
+                for fold, f in kal["folds"].items()))
     print(card_table(stats, ds.source).text())
     return 0

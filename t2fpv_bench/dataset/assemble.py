@@ -51,6 +51,9 @@ class Scenes:
     gt_fut: np.ndarray  # float32 [A, 12, 2]
     is_ego: np.ndarray  # bool [A]
     agent_id: np.ndarray  # int64 [A]
+    #: int64 [A]: observed points that are the row's own pedestrian's detections (the source
+    #: identity of the tracker's points; not written to the dataset, for the card)
+    own_points: np.ndarray
 
     @property
     def num_scenes(self) -> int:
@@ -92,6 +95,7 @@ def empty_scenes() -> Scenes:
         gt_fut=np.zeros((0, PRED_LEN, 2), np.float32),
         is_ego=np.zeros(0, bool),
         agent_id=np.zeros(0, np.int64),
+        own_points=np.zeros(0, np.int64),
     )
 
 
@@ -103,8 +107,11 @@ def _gt_track(traj: RawTrajectories, start: np.ndarray, col: np.ndarray) -> np.n
 
 def _rows(traj: RawTrajectories, windows: np.ndarray, row_window: np.ndarray,
           row_col: np.ndarray, row_is_ego: np.ndarray, obs: np.ndarray, valid: np.ndarray,
-          heading: np.ndarray) -> Scenes:
-    """Order rows by (window, not ego, pedestrian id) and pack them as :class:`Scenes`."""
+          heading: np.ndarray, own_points: np.ndarray | None = None) -> Scenes:
+    """Order rows by (window, not ego, pedestrian id) and pack them as :class:`Scenes`
+    (``own_points`` default: every valid point is the row's own, perfect identity)."""
+    if own_points is None:
+        own_points = np.asarray(valid, bool).sum(axis=1)
     order = np.lexsort((row_col, ~row_is_ego, row_window))
     row_window = row_window[order]
     gt = _gt_track(traj, windows[row_window, 1], row_col[order])
@@ -118,6 +125,7 @@ def _rows(traj: RawTrajectories, windows: np.ndarray, row_window: np.ndarray,
         gt_fut=gt[:, OBS_LEN:].astype(np.float32),
         is_ego=row_is_ego[order].astype(bool),
         agent_id=traj.ped_ids[row_col[order]].astype(np.int64),
+        own_points=np.asarray(own_points, dtype=np.int64)[order],
     )
 
 
@@ -205,6 +213,7 @@ def assemble_sim(traj: RawTrajectories, windows: np.ndarray, perc: Any,
     ego_col = windows[:, 0]
     ego_hist = _gt_track(traj, windows[:, 1], ego_col)[:, :OBS_LEN]
     det_heading = np.where(trk_valid[m_trk], np.asarray(perc.trk_heading)[m_trk], np.nan)
+    own = _own_points(perc, m_trk, c_ped[mg])
     return _rows(
         traj,
         windows,
@@ -214,7 +223,19 @@ def assemble_sim(traj: RawTrajectories, windows: np.ndarray, perc: Any,
         obs=np.concatenate([ego_hist, trk_xy[m_trk]]),
         valid=np.concatenate([np.ones((w_n, OBS_LEN), bool), trk_valid[m_trk]]),
         heading=np.concatenate([np.asarray(perc.ego_heading, dtype=np.float64), det_heading]),
+        own_points=np.concatenate([np.full(w_n, OBS_LEN, np.int64), own]),
     )
+
+
+def _own_points(perc: Any, trk: np.ndarray, ped: np.ndarray) -> np.ndarray:
+    """int64 [len(trk)]: points of tracks ``trk`` that are detections of pedestrian columns
+    ``ped`` (a perception without ``trk_det`` counts every point as its own)."""
+    trk_det = getattr(perc, "trk_det", None)
+    if trk_det is None:
+        return (~np.isnan(np.asarray(perc.trk_xy)[trk]).any(axis=-1)).sum(axis=1)
+    idx = np.asarray(trk_det)[trk]  # [m, 8]
+    src = np.where(idx >= 0, np.asarray(perc.det_ped)[np.maximum(idx, 0)], -2)
+    return (src == np.asarray(ped)[:, None]).sum(axis=1)
 
 
 def assemble_bev(traj: RawTrajectories, windows: np.ndarray, heading: np.ndarray) -> Scenes:

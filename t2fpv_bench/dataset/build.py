@@ -1,11 +1,13 @@
 """Build the frozen FPV dataset from the raw split files (all 5 folds x 3 splits).
 
 Plan: read the 74 split files; every distinct raw content (by sha256) is windowed once; train and
-val keep the location-balanced subsample (:mod:`.balance`), test keeps every window; the union of
-the windows any fold/split needs is perceived and assembled ONCE per distinct content, in work
-units of at most :data:`CHUNK` windows (run in a process pool); then every fold/split picks its
-scenes.  Work units and their seeds depend only on the raw data and the seed, and results are
-put together in unit order, so the bytes do not depend on the number of workers.
+val keep the location-balanced subsample (:mod:`.balance`), test keeps every window.  ``sim``
+first estimates every fold's Kalman noise from its train split (:mod:`.kalman_fit`).  The union
+of the windows any fold/split needs is then perceived ONCE per distinct content, in work units of
+at most :data:`CHUNK` windows (run in a process pool); within a unit the windows each fold needs
+are tracked with that fold's noise and assembled; then every fold/split picks its scenes.  Work
+units and their seeds depend only on the raw data and the seed, and results are put together
+in unit order, so the bytes do not depend on the number of workers.
 """
 
 from __future__ import annotations
@@ -77,38 +79,59 @@ EVAL_GROUP = 32
 
 
 @dataclass(frozen=True)
+class _FoldPart:
+    """The windows of a work unit one fold needs, and how that fold tracks and scores them."""
+
+    fold: str
+    rows: np.ndarray  # indices into the unit's windows, increasing
+    eval_groups: list[np.ndarray]  # windows to score the tracker on (indices into ``rows``)
+    eval_sigs: list[int]  # per group: bit mask of the fold's splits (plan index) scoring it
+    noise: Any  # the fold's KalmanNoise (``sim``; None: the fixed noise of the params)
+
+
+@dataclass(frozen=True)
 class _Unit:
     """One work unit: a chunk of windows of one distinct raw content."""
 
-    content: str  # values sha256
+    content: str  # content key: values sha256 (and the step time where not the usual)
     chunk: int
     traj: RawTrajectories
     windows: np.ndarray  # int64 [n, 2] (ego col, start row)
-    eval_groups: list[np.ndarray]  # windows to score the tracker on (indices into ``windows``)
-    eval_sigs: list[int]  # per group: bit mask of the splits (plan index) that score it
+    parts: list[_FoldPart]  # per fold needing some of them, in FOLDS order
     source: str
     params: Any
     seed: int  # perception draws per (seed, raw content, ego, frame): the same in every unit
 
 
-def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-    """Perceive and assemble one work unit; return its scenes, and per evaluation group its
-    tracker counts, its AMOTA counts per track-score threshold and its detection records."""
+#: What a unit gives one fold: its scenes, and per evaluation group its tracker counts, its
+#: AMOTA counts per track-score threshold and its detection records.
+_PartResult = tuple[Scenes, np.ndarray, np.ndarray, list[dict[str, Any]]]
+
+
+def _run_unit(unit: _Unit) -> list[_PartResult]:
+    """Perceive one work unit once; track and assemble every fold's windows of it."""
+    no_counts = (np.zeros((0, len(COUNT_FIELDS))),
+                 np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
     if unit.source == "bev":
         from t2fpv_bench.perception import scene_headings
 
         table = scene_headings(unit.traj, unit.params)
-        return (assemble_bev(unit.traj, unit.windows, table), np.zeros((0, len(COUNT_FIELDS))),
-                np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
-    from t2fpv_bench.perception import perceive_windows
+        scenes = assemble_bev(unit.traj, unit.windows, table)
+        return [(scenes.select(part.rows), *no_counts) for part in unit.parts]
+    from t2fpv_bench.perception import observe_windows, track_detections
 
-    perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
-    scenes = assemble_sim(unit.traj, unit.windows, perc)
-    counts = group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
-    amota = amota_group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
-    records = group_detection_records(unit.traj, unit.windows, unit.eval_groups, unit.params,
-                                      unit.seed)
-    return scenes, counts, amota, records
+    dets = observe_windows(unit.traj, unit.windows, unit.params, unit.seed)
+    out: list[_PartResult] = []
+    for part in unit.parts:
+        windows = unit.windows[part.rows]
+        perc = track_detections(dets.select(part.rows), unit.traj, unit.params, part.noise)
+        scenes = assemble_sim(unit.traj, windows, perc)
+        counts = group_counts(unit.traj, windows, perc, part.eval_groups)
+        amota = amota_group_counts(unit.traj, windows, perc, part.eval_groups)
+        records = group_detection_records(unit.traj, windows, part.eval_groups, unit.params,
+                                          unit.seed)
+        out.append((scenes, counts, amota, records))
+    return out
 
 
 @dataclass
@@ -119,6 +142,7 @@ class _Content:
     windows: np.ndarray  # every ego window, canonical order
     needed: np.ndarray  # bool [len(windows)]
     eval_sig: np.ndarray  # int64 [len(windows)]: bit i set = split plan i scores the tracker
+    fold_needed: dict[str, np.ndarray]  # per fold using the content: bool [len(windows)]
 
 
 @dataclass
@@ -139,9 +163,11 @@ def _default_params(params: Any) -> Any:
     return PerceptionParams()
 
 
-def _select_windows(split: str, names: list[str], files: list[_Content]) -> list[np.ndarray]:
+def _select_windows(fold: str, split: str, names: list[str],
+                    files: list[_Content]) -> list[np.ndarray]:
     """Return, per file of a split, the rows of its ego windows the split keeps (test: all;
-    train/val: the location-balanced subsample of whole windows), and mark them needed."""
+    train/val: the location-balanced subsample of whole windows), and mark them needed (by the
+    fold too)."""
     w_loc: list[str] = []
     w_agents, w_file, w_start = [], [], []
     for i, (name, c) in enumerate(zip(names, files, strict=True)):
@@ -160,6 +186,7 @@ def _select_windows(split: str, names: list[str], files: list[_Content]) -> list
     for i, c in enumerate(files):
         sel = np.nonzero(np.isin(c.windows[:, 1], start_of[keep[file_of[keep] == i]]))[0]
         c.needed[sel] = True
+        c.fold_needed.setdefault(fold, np.zeros(len(c.windows), bool))[sel] = True
         rows.append(sel)
     return rows
 
@@ -183,9 +210,10 @@ def _mark_evaluated(rows: list[np.ndarray], files: list[_Content], eval_windows:
 def _plan(raw_dir: Path, eval_windows: int
           ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str], dict[str, str]]:
     """Read every split file; distinct contents are keyed by the values sha256 (formatting of
-    the files does not matter).  Returns the contents, the split plans and the byte and values
-    sha256 of every file."""
+    the files does not matter) and the step time of the file's scene.  Returns the contents,
+    the split plans and the byte and values sha256 of every file."""
     from t2fpv_bench.perception.identity import values_sha256
+    from t2fpv_bench.perception.params import STEP_SECONDS, step_seconds
 
     contents: dict[str, _Content] = {}
     plans: list[_SplitPlan] = []
@@ -198,16 +226,20 @@ def _plan(raw_dir: Path, eval_windows: int
             for path in split_files(raw_dir, fold, split):
                 name = path.relative_to(raw_dir).as_posix()
                 traj = read_split_file(path, name)
-                key = values_sha256(traj)
+                values = values_sha256(traj)
+                # the step time is part of a content: the same values under an eth and a
+                # non-eth name are tracked with different time steps
+                dt = step_seconds(name)
+                key = values if dt == STEP_SECONDS else f"{values}@{dt:.6f}s"
                 if key not in contents:
                     w = ego_windows(traj)
                     contents[key] = _Content(
-                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64))
+                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64), {})
                 names.append(name)
                 shas.append(key)
                 raw_hashes[name] = traj.sha256
-                raw_values[name] = key
-            rows = _select_windows(split, names, [contents[sha] for sha in shas])
+                raw_values[name] = values
+            rows = _select_windows(fold, split, names, [contents[sha] for sha in shas])
             picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows,
                                      len(plans))
             plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
@@ -227,35 +259,53 @@ def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
     return groups, sigs
 
 
-def _units(contents: dict[str, _Content], source: str, params: Any, seed: int) -> list[_Unit]:
+def _units(contents: dict[str, _Content], plans: list[_SplitPlan], source: str, params: Any,
+           seed: int, noise: dict[str, Any]) -> list[_Unit]:
+    """The work units of every content (chunks of its needed windows), each with the part of
+    every fold that needs some of its windows."""
+    fold_mask = {fold: 0 for fold in FOLDS}
+    for i, plan in enumerate(plans):
+        fold_mask[plan.fold] |= 1 << i
     units = []
     for sha, c in contents.items():
         need = np.nonzero(c.needed)[0]
         for chunk, lo in enumerate(range(0, len(need), CHUNK)):
             idx = need[lo:lo + CHUNK]
-            groups, sigs = _eval_groups(c.eval_sig[idx]) if source == "sim" else ([], [])
-            units.append(_Unit(sha, chunk, c.traj, c.windows[idx], groups, sigs, source, params,
+            parts = []
+            for fold in FOLDS:
+                if fold not in c.fold_needed:
+                    continue
+                rows = np.nonzero(c.fold_needed[fold][idx])[0]
+                if not len(rows):
+                    continue
+                sig = c.eval_sig[idx[rows]] & np.int64(fold_mask[fold])
+                groups, sigs = _eval_groups(sig) if source == "sim" else ([], [])
+                parts.append(_FoldPart(fold, rows, groups, sigs, noise.get(fold)))
+            units.append(_Unit(sha, chunk, c.traj, c.windows[idx], parts, source, params,
                                int(seed)))
     return units
 
 
-def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[Any]:
+def _run_all(func: Any, items: list[Any], workers: int, progress: bool, desc: str,
+             unit: str) -> list[Any]:
+    """Return ``[func(item) for item in items]``, run in a pool of ``workers`` processes."""
     from tqdm import tqdm
 
-    results: list[Any] = [None] * len(units)
-    bar = tqdm(total=len(units), desc="build: perceive + assemble", unit="unit", file=sys.stderr,
+    results: list[Any] = [None] * len(items)
+    bar = tqdm(total=len(items), desc=desc, unit=unit, file=sys.stderr,
                disable=not progress, dynamic_ncols=True)
     try:
         if workers <= 1:
-            for i, unit in enumerate(units):
-                results[i] = _run_unit(unit)
+            for i, item in enumerate(items):
+                results[i] = func(item)
                 bar.update(1)
         else:
             # workers ignore SIGINT: a Ctrl-C (sent to the whole process group) is the parent's
             # to handle, and it ends the pool at once
             pool = multiprocessing.get_context().Pool(workers, initializer=_ignore_sigint)
             try:
-                for i, result in pool.imap_unordered(_run_indexed, enumerate(units)):
+                jobs = [(i, func, item) for i, item in enumerate(items)]
+                for i, result in pool.imap_unordered(_run_indexed, jobs):
                     results[i] = result
                     bar.update(1)
             except BaseException:
@@ -270,8 +320,32 @@ def _run_all(units: list[_Unit], workers: int, progress: bool) -> list[Any]:
     return results
 
 
-def _run_indexed(item: tuple[int, _Unit]) -> tuple[int, tuple[Scenes, np.ndarray]]:
-    return item[0], _run_unit(item[1])
+def _run_indexed(job: tuple[int, Any, Any]) -> tuple[int, Any]:
+    return job[0], job[1](job[2])
+
+
+def _fold_noise(contents: dict[str, _Content], plans: list[_SplitPlan], params: Any, seed: int,
+                workers: int, progress: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Return every fold's Kalman noise estimated from its train split
+    (:mod:`.kalman_fit`) and the manifest records of the estimates; none with ``kalman_noise``
+    ``"fixed"``."""
+    if getattr(params, "kalman_noise", "fixed") != "train":
+        return {}, {}
+    from t2fpv_bench.dataset.kalman_fit import fit_noise, job_error_moments, noise_jobs
+
+    train = {p.fold: [contents[sha].traj for sha in p.contents] for p in plans
+             if p.split == "train"}
+    jobs = {fold: noise_jobs(trajs, params, seed) for fold, trajs in train.items()}
+    flat = [j for fold in train for j in jobs[fold]]
+    moments = _run_all(job_error_moments, flat, workers, progress,
+                       "build: Kalman noise from the train splits", "file")
+    noise, records = {}, {}
+    offset = 0
+    for fold, trajs in train.items():
+        n = len(jobs[fold])
+        noise[fold], records[fold] = fit_noise(moments[offset:offset + n], trajs)
+        offset += n
+    return noise, records
 
 
 def _ignore_sigint() -> None:
@@ -279,13 +353,15 @@ def _ignore_sigint() -> None:
 
 
 def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
-                  scenes: dict[str, Scenes], union_index: dict[str, np.ndarray]
-                  ) -> dict[str, np.ndarray]:
+                  scenes: dict[tuple[str, str], Scenes],
+                  union_index: dict[tuple[str, str], np.ndarray]
+                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The arrays of a split's file and its rows' ``own_points`` (for the card)."""
     parts: list[Scenes] = []
     file_index, window_start, ego_id = [], [], []
     for i, (sha, rows) in enumerate(zip(plan.contents, plan.rows, strict=True)):
         c = contents[sha]
-        sc = scenes[sha].select(union_index[sha][rows])
+        sc = scenes[plan.fold, sha].select(union_index[plan.fold, sha][rows])
         lengths = np.diff(sc.scene_start)
         parts.append(sc)
         file_index.append(np.full(int(lengths.sum()), i, np.int32))
@@ -307,7 +383,7 @@ def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
         "agent_id": sc.agent_id,
     }
     assert tuple(arrays) == SPLIT_ARRAYS
-    return arrays
+    return arrays, sc.own_points
 
 
 def _tracking_stats(counts: np.ndarray, n_windows: int) -> dict[str, Any]:
@@ -317,8 +393,10 @@ def _tracking_stats(counts: np.ndarray, n_windows: int) -> dict[str, Any]:
             "tracking_gt_points": summary["num_gt_points"], "tracking_eval_windows": n_windows}
 
 
-def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> dict[str, Any]:
-    """Return the manifest's ``params``: every builder parameter."""
+def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS,
+                 kalman: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Return the manifest's ``params``: every builder parameter (``kalman``: the per-fold
+    Kalman noise estimates, ``sim`` with ``kalman_noise`` ``"train"``)."""
     out: dict[str, Any] = {
         "obs_len": 8,
         "pred_len": SEQ_LEN - 8,
@@ -333,6 +411,11 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> 
         out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows,
                                 "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
                                 "amota_score_grid": list(TRACK_SCORE_GRID)}
+        if kalman:
+            from t2fpv_bench.dataset.kalman_fit import NOISE_WINDOWS
+
+            out["kalman_noise"] = {"noise_windows_per_split": NOISE_WINDOWS,
+                                   "estimated_from": "train", "folds": kalman}
     out["perception"] = params.to_dict()
     return out
 
@@ -362,26 +445,33 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
               file=sys.stderr)
     params = _default_params(params)
     contents, plans, raw_hashes, raw_values = _plan(raw_dir, int(tracking_windows))
-    units = _units(contents, source, params, seed)
-    results = _run_all(units, max(1, int(workers)), progress)
+    workers = max(1, int(workers))
+    noise, kalman = (_fold_noise(contents, plans, params, seed, workers, progress)
+                     if source == "sim" else ({}, {}))
+    units = _units(contents, plans, source, params, seed, noise)
+    results = _run_all(_run_unit, units, workers, progress, "build: perceive + assemble", "unit")
 
-    scenes: dict[str, Scenes] = {}
-    union_index: dict[str, np.ndarray] = {}
+    # every fold's scenes of every content, in the order of the windows that fold needs
+    scenes: dict[tuple[str, str], Scenes] = {}
+    union_index: dict[tuple[str, str], np.ndarray] = {}
     for sha, c in contents.items():
-        scenes[sha] = concat_scenes([r[0] for u, r in zip(units, results, strict=True)
-                                     if u.content == sha])
-        union_index[sha] = np.cumsum(c.needed) - 1
+        for fold, needed in c.fold_needed.items():
+            scenes[fold, sha] = concat_scenes(
+                [r[0] for u, res in zip(units, results, strict=True) if u.content == sha
+                 for part, r in zip(u.parts, res, strict=True) if part.fold == fold])
+            union_index[fold, sha] = np.cumsum(needed) - 1
     # tracker counts per split: the sum over the groups whose split mask includes it
     split_counts = np.zeros((len(plans), len(COUNT_FIELDS)))
     split_amota = np.zeros((len(plans), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
     split_records: list[list[dict[str, Any]]] = [[] for _ in plans]
-    for u, r in zip(units, results, strict=True):
-        for sig, cnt, am, rec in zip(u.eval_sigs, r[1], r[2], r[3], strict=True):
-            for i in range(len(plans)):
-                if sig >> i & 1:
-                    split_counts[i] += cnt
-                    split_amota[i] += am
-                    split_records[i].append(rec)
+    for u, res in zip(units, results, strict=True):
+        for part, r in zip(u.parts, res, strict=True):
+            for sig, cnt, am, rec in zip(part.eval_sigs, r[1], r[2], r[3], strict=True):
+                for i in range(len(plans)):
+                    if sig >> i & 1:
+                        split_counts[i] += cnt
+                        split_amota[i] += am
+                        split_records[i].append(rec)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
@@ -392,7 +482,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         files: dict[str, str] = {}
         stats: dict[str, dict[str, Any]] = {}
         for i, plan in enumerate(plans):
-            arrays = _split_arrays(plan, contents, scenes, union_index)
+            arrays, own_points = _split_arrays(plan, contents, scenes, union_index)
             rel = f"{plan.fold}/{plan.split}.npz"
             (tmp / plan.fold).mkdir(exist_ok=True)
             _write_split(tmp / rel, arrays)
@@ -403,7 +493,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
                 card.update(summarize_detections(split_records[i]))
                 card["amota"], card["amotp"] = amota_amotp(split_amota[i])
                 card.update(split_diagnostics(arrays, [contents[sha].traj
-                                                       for sha in plan.contents]))
+                                                       for sha in plan.contents], own_points))
             stats.setdefault(plan.fold, {})[plan.split] = card
         manifest = {
             "format_version": FORMAT_VERSION,
@@ -411,7 +501,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             "package_version": __version__,
             "source": source,
             "seed": int(seed),
-            "params": build_params(source, params, int(tracking_windows)),
+            "params": build_params(source, params, int(tracking_windows), kalman),
             "raw_files": dict(sorted(raw_hashes.items())),
             "raw_values": dict(sorted(raw_values.items())),
             "files": files,

@@ -57,12 +57,10 @@ def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None
     }
 
 
-
-
 #: Columns of the card (all sources) and the tracking/Table II columns (``sim`` only).
 CARD_COLUMNS = ("num_ego", "num_dets", "dets_per_ego", "det_hist_ade", "fpv_error_rate")
 TRACKING_COLUMNS = ("mota", "motp", "idf1", "id_switches", "ap_2d", "ap_bev", "amota", "amotp",
-                    "wrong_identity_share")
+                    "wrong_identity_share", "wrong_source_share")
 
 
 def card_table(stats: dict, source: str) -> Table:

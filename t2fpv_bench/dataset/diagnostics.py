@@ -7,6 +7,11 @@ Per split (from its arrays and the raw tables of its files):
   pedestrian's GT position (at that frame; the ego excluded) than the matched one's;
 * ``wrong_identity_error_share``: the share of the summed det history error (filled history vs
   GT, mean over the 8 steps) those rows carry;
+* ``wrong_source_share`` / ``wrong_source_error_share`` (with the rows' ``own_points``, from the
+  tracker): the same for rows whose track is not mostly made of the matched pedestrian's own
+  detections (at most half of its observed points).  In a crowd the nearest-GT test above also
+  counts rows whose points are the right person's detections placed nearer a neighbour by the
+  localisation error; this one counts only identity errors of the tracker and the matching;
 * on correctly identified rows: ``loc_error_observed`` (mean distance of observed points to
   the GT) and ``loc_error_missing`` (of the linearly filled missing points), the latter split
   into points ``before`` the first, ``between`` and ``after`` the last observed point;
@@ -49,10 +54,11 @@ def _others_xy(arrays: Mapping[str, np.ndarray], trajs: Sequence[RawTrajectories
     return xy, own, ego
 
 
-def split_diagnostics(arrays: Mapping[str, np.ndarray],
-                      trajs: Sequence[RawTrajectories]) -> dict[str, object]:
+def split_diagnostics(arrays: Mapping[str, np.ndarray], trajs: Sequence[RawTrajectories],
+                      own_points: np.ndarray | None = None) -> dict[str, object]:
     """Return the diagnostics of one split (see the module docstring); ``trajs[i]`` is the raw
-    table of ``arrays["raw_files"][i]``.  Values are None where undefined."""
+    table of ``arrays["raw_files"][i]``; ``own_points`` int [A] per row (optional).  Values are
+    None where undefined."""
     is_ego = np.asarray(arrays["is_ego"], bool)
     det = np.nonzero(~is_ego)[0]
     n_bins = len(DISTANCE_BINS) - 1
@@ -61,6 +67,8 @@ def split_diagnostics(arrays: Mapping[str, np.ndarray],
                               "loc_error_missing_before": None,
                               "loc_error_missing_between": None,
                               "loc_error_missing_after": None}
+    if own_points is not None:
+        out.update({"wrong_source_share": None, "wrong_source_error_share": None})
     if not len(det):
         return out
     scene_of = np.searchsorted(arrays["scene_start"], np.arange(len(is_ego)), side="right") - 1
@@ -86,6 +94,11 @@ def split_diagnostics(arrays: Mapping[str, np.ndarray],
     out["wrong_identity_share"] = float(wrong.mean())
     out["wrong_identity_error_share"] = (float(row_err[wrong].sum() / row_err.sum())
                                          if row_err.sum() > 0 else None)
+    if own_points is not None:
+        bad = np.asarray(own_points)[det] * 2 <= valid.sum(axis=1)
+        out["wrong_source_share"] = float(bad.mean())
+        out["wrong_source_error_share"] = (float(row_err[bad].sum() / row_err.sum())
+                                           if row_err.sum() > 0 else None)
     ok = ~wrong
     steps = np.arange(8)[None, :]
     first = np.argmax(valid, axis=1)[:, None]

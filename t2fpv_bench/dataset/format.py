@@ -12,8 +12,9 @@ FORMAT_VERSION = 2
 #: Format versions the reader accepts (1: the content hash covers ``files`` only).
 READ_FORMAT_VERSIONS = (1, 2)
 #: Version of the builder's algorithm (perception and assembly); a change of it changes the
-#: data.  Builder 1 recorded the package version ("0.1.0") instead.
-BUILDER_VERSION = 2
+#: data.  Builder 1 recorded the package version ("0.1.0") instead; 2: perception v2 (scored
+#: detector, body heights); 3: the tracker's Kalman noise estimated per fold from its train split.
+BUILDER_VERSION = 3
 MANIFEST = "manifest.json"
 #: Manifest fields that do not describe the data, so the format-2 content hash leaves them out:
 #: the hash itself, the byte sha256 of the raw files (line endings and spacing; their parsed

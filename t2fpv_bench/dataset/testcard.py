@@ -35,22 +35,25 @@ from t2fpv_bench.raw import FOLDS, RawTrajectories, read_split_file, split_files
 _UNIT = 1024
 
 
-def _unit(job: tuple[RawTrajectories, np.ndarray, Any, int, str]) -> Scenes:
-    traj, windows, params, seed, source = job
+def _unit(job: tuple[RawTrajectories, np.ndarray, Any, int, str, Any]) -> Scenes:
+    traj, windows, params, seed, source, noise = job
     if source == "bev":
         from t2fpv_bench.perception import scene_headings
 
         return assemble_bev(traj, windows, scene_headings(traj, params))
     from t2fpv_bench.perception import perceive_windows
 
-    return assemble_sim(traj, windows, perceive_windows(traj, windows, params, seed))
+    return assemble_sim(traj, windows, perceive_windows(traj, windows, params, seed, noise))
 
 
 def test_split_arrays(raw_dir: str | os.PathLike[str], fold: str, params: Any, seed: int = 0,
-                      workers: int = 1, source: str = "sim"
-                      ) -> tuple[dict[str, np.ndarray], list[RawTrajectories]]:
+                      workers: int = 1, source: str = "sim", noise: Any = None
+                      ) -> tuple[dict[str, np.ndarray], list[RawTrajectories], np.ndarray]:
     """Return the arrays of one fold's test split (the dataset format's names, without
-    ``raw_files``' dtype checks) and the raw tables of its files."""
+    ``raw_files``' dtype checks), the raw tables of its files and the rows' ``own_points``
+    (:class:`~t2fpv_bench.dataset.assemble.Scenes`); ``noise`` is the fold's
+    Kalman noise (:func:`~t2fpv_bench.dataset.kalman_fit.read_fold_noise`; None: the fixed
+    noise of ``params``)."""
     raw_dir = Path(raw_dir)
     trajs, jobs, file_of = [], [], []
     for i, path in enumerate(split_files(raw_dir, fold, "test")):
@@ -58,7 +61,7 @@ def test_split_arrays(raw_dir: str | os.PathLike[str], fold: str, params: Any, s
         trajs.append(traj)
         w = ego_windows(traj)
         for lo in range(0, len(w), _UNIT):
-            jobs.append((traj, w[lo:lo + _UNIT], params, int(seed), source))
+            jobs.append((traj, w[lo:lo + _UNIT], params, int(seed), source, noise))
             file_of.append(i)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -78,13 +81,14 @@ def test_split_arrays(raw_dir: str | os.PathLike[str], fold: str, params: Any, s
               "window_start": np.repeat(w_start, lengths).astype(np.int64),
               "ego_id": np.repeat(w_ego, lengths).astype(np.int64),
               "agent_id": sc.agent_id}
-    return arrays, trajs
+    return arrays, trajs, sc.own_points
 
 
 def table2_stats(trajs: list[RawTrajectories], params: Any, seed: int = 0,
-                 eval_windows: int = EVAL_WINDOWS) -> dict[str, Any]:
+                 eval_windows: int = EVAL_WINDOWS, noise: Any = None) -> dict[str, Any]:
     """AP_2D, AP_BEV, AMOTA, AMOTP, MOTA, MOTP of a test split on the evenly spaced window
-    subsample the builder scores (``eval_windows`` of its scenes in canonical order)."""
+    subsample the builder scores (``eval_windows`` of its scenes in canonical order), tracked
+    with the Kalman ``noise``."""
     from t2fpv_bench.perception import perceive_windows
 
     wins = [ego_windows(t) for t in trajs]
@@ -101,7 +105,7 @@ def table2_stats(trajs: list[RawTrajectories], params: Any, seed: int = 0,
             continue
         sel = w[local]
         groups = [np.arange(lo, min(lo + 32, len(sel))) for lo in range(0, len(sel), 32)]
-        perc = perceive_windows(t, sel, params, seed)
+        perc = perceive_windows(t, sel, params, seed, noise)
         counts += group_counts(t, sel, perc, groups).sum(axis=0)
         amota += amota_group_counts(t, sel, perc, groups).sum(axis=0)
         records += group_detection_records(t, sel, groups, params, seed)
@@ -116,13 +120,20 @@ def test_split_cards(raw_dir: str | os.PathLike[str], params: Any, seed: int = 0
                      source: str = "sim", table2: bool = True) -> dict[str, dict[str, Any]]:
     """Return per fold the test split's card and diagnostics (see the module docstring), and
     with ``table2`` (``sim``) the Table II metrics of :func:`table2_stats`."""
+    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+
     out = {}
     for fold in folds:
-        arrays, trajs = test_split_arrays(raw_dir, fold, params, seed, workers, source)
+        noise, record = (read_fold_noise(raw_dir, fold, params, seed, workers)
+                         if source == "sim" else (None, None))
+        arrays, trajs, own = test_split_arrays(raw_dir, fold, params, seed, workers, source,
+                                               noise)
         card = split_card(arrays)
-        card.update(split_diagnostics(arrays, trajs))
+        card.update(split_diagnostics(arrays, trajs, own if source == "sim" else None))
         if table2 and source == "sim":
-            card.update(table2_stats(trajs, params, seed))
+            card.update(table2_stats(trajs, params, seed, noise=noise))
+        if record is not None:
+            card["kalman_noise"] = record
         out[fold] = card
     return out
 
@@ -151,8 +162,16 @@ def format_cards(cards: dict[str, dict[str, Any]]) -> str:
             f"{_fmt(c.get('ap_bev'), 1)} ({q['ap_bev']}) AMOTA {_fmt(c.get('amota'))} "
             f"({q['amota']}) AMOTP {_fmt(c.get('amotp'))} ({q['amotp']}) recall_2d "
             f"{_fmt(c.get('recall_2d'))} wrong_id {_fmt(c['wrong_identity_share'])} "
-            f"(error share {_fmt(c['wrong_identity_error_share'])}) loc_obs "
+            f"(error share {_fmt(c['wrong_identity_error_share'])}) wrong_source "
+            f"{_fmt(c.get('wrong_source_share'))} (error share "
+            f"{_fmt(c.get('wrong_source_error_share'))}) loc_obs "
             f"{_fmt(c['loc_error_observed'])} loc_miss {_fmt(c['loc_error_missing'])}")
+        if c.get("kalman_noise"):
+            k = c["kalman_noise"]
+            lines.append(f"       Kalman noise (train split): R sd "
+                         f"{k['measurement_cov'][0][0] ** 0.5:.2f}/"
+                         f"{k['measurement_cov'][1][1] ** 0.5:.2f} m, accel var "
+                         f"{k['accel_var']:.3f} m^2/s^4 ({k['detections']} detections)")
         lines.append("       radial/lateral by distance: " + "  ".join(
             f"[{b['lo']:g}-{_hi(b['hi'])} m n={b['points']} "
             f"r={_fmt(b['radial_signed'])} ({_fmt(b['radial_rel'], 3)}) "

@@ -10,18 +10,26 @@ parameter is in :class:`PerceptionParams`.
 from t2fpv_bench.perception.params import PerceptionParams, step_seconds
 from t2fpv_bench.perception.perceive import (
     ImagePerception,
+    WindowDetections,
     WindowPerception,
+    observe_windows,
     perceive_images,
     perceive_windows,
     scene_headings,
+    track_detections,
 )
+from t2fpv_bench.perception.tracker import KalmanNoise
 
 __all__ = [
     "ImagePerception",
+    "KalmanNoise",
     "PerceptionParams",
+    "WindowDetections",
     "WindowPerception",
+    "observe_windows",
     "perceive_images",
     "perceive_windows",
     "scene_headings",
     "step_seconds",
+    "track_detections",
 ]

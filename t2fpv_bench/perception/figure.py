@@ -96,9 +96,10 @@ def _fp_box(xy: np.ndarray, cam_xy: np.ndarray, yaw: float,
 
 
 def render_scene(traj: RawTrajectories, ego_col: int, row: int, params: PerceptionParams,
-                 seed: int) -> tuple[np.ndarray, dict[str, Any]]:
+                 seed: int, noise: Any = None) -> tuple[np.ndarray, dict[str, Any]]:
     """Return the BGR picture of what ego column ``ego_col`` sees at frame row ``row``, and a
-    summary (visible pixels per pedestrian id, detections, tracks)."""
+    summary (visible pixels per pedestrian id, detections, tracks); the tracks use the Kalman
+    ``noise`` (default: the fixed noise of ``params``)."""
     yaw_all = scene_headings(traj, params)
     cam = traj.xy[row, ego_col]
     yaw = float(yaw_all[row, ego_col])
@@ -139,7 +140,7 @@ def render_scene(traj: RawTrajectories, ego_col: int, row: int, params: Percepti
     tracks: list[dict[str, Any]] = []
     start = row - (OBS_LEN - 1)
     if start >= 0 and traj.present[start:row + 1, ego_col].all():
-        wp = perceive_windows(traj, np.array([[ego_col, start]]), params, seed)
+        wp = perceive_windows(traj, np.array([[ego_col, start]]), params, seed, noise)
         for m in range(len(wp.trk_window)):
             pts = wp.trk_xy[m]
             tracks.append({"track_id": int(wp.trk_id[m]),

@@ -14,6 +14,8 @@ from pathlib import PurePath
 STEP_SECONDS = 0.4
 #: Seconds per step of the resampled ``eth`` scene content (docs/reference.md, "Data").
 ETH_STEP_SECONDS = 0.4 * 5.0 / 3.0
+#: Sources of the tracker's Kalman noise (see ``PerceptionParams.kalman_noise``).
+KALMAN_NOISE = ("train", "fixed")
 
 
 def step_seconds(name: str) -> float:
@@ -131,9 +133,16 @@ class PerceptionParams:
             (2: it may coast through one or two missed or occluded frames, as in SORT).
         birth_score: Only a detection with at least this score starts a track (score-aware
             birth: low-score detections only extend existing tracks).
-        process_noise: Variance (m^2/s^3) of the white-noise acceleration of the constant
-            velocity model (filterpy ``Q_discrete_white_noise``).
-        measurement_sigma: Standard deviation (m) of the isotropic measurement noise ``R``.
+        kalman_noise: Where the Kalman noise comes from.  ``"train"`` (default, as the paper):
+            estimated per fold from its train split only, the measurement covariance from the
+            detections against the GT and the process noise from the GT motion
+            (:mod:`t2fpv_bench.perception.noise`), recorded in the manifest; ``"fixed"``:
+            ``process_noise`` and ``measurement_sigma`` below, for every fold.
+        process_noise: Variance (m^2/s^4) of the white-noise acceleration of the constant
+            velocity model (filterpy ``Q_discrete_white_noise``), with ``kalman_noise``
+            ``"fixed"`` or where no estimate is given.
+        measurement_sigma: Standard deviation (m) of the isotropic measurement noise ``R``, with
+            ``kalman_noise`` ``"fixed"`` or where no estimate is given.
         init_velocity_sigma: Standard deviation (m/s) of the initial velocity of a new track
             (1.5 m/s: a new track may walk in any direction at a normal pace).
     """
@@ -182,6 +191,7 @@ class PerceptionParams:
     min_hits: int = 2
     max_age: int = 2
     birth_score: float = 0.3
+    kalman_noise: str = "train"
     process_noise: float = 1.0
     measurement_sigma: float = 0.5
     init_velocity_sigma: float = 1.5
@@ -206,6 +216,9 @@ class PerceptionParams:
         if self.body_sections < 3 or self.min_hits < 1 or self.max_age < 0:
             raise ValueError("PerceptionParams: body_sections >= 3, min_hits >= 1 and "
                              "max_age >= 0 are required")
+        if self.kalman_noise not in KALMAN_NOISE:
+            raise ValueError(f"PerceptionParams.kalman_noise must be one of "
+                             f"{', '.join(KALMAN_NOISE)}, got {self.kalman_noise!r}")
         lo, hi = self.body_height_range
         if not 0 < lo <= self.body_height <= hi:
             raise ValueError("PerceptionParams.body_height_range must hold body_height, got "

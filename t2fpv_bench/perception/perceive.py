@@ -1,8 +1,9 @@
 """Perception of one raw split file: ego images -> visibility -> detections -> per-window tracks.
 
 :func:`perceive_images` renders and detects every requested (ego, frame) image once;
-:func:`perceive_windows` does that for the 8 observed frames of every window (each image once,
-however many windows share it) and runs the tracker per window.
+:func:`observe_windows` does that for the 8 observed frames of every window (each image once,
+however many windows share it); :func:`track_detections` runs the tracker per window;
+:func:`perceive_windows` is both.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from t2fpv_bench.perception.detector import (
 from t2fpv_bench.perception.identity import values_sha256
 from t2fpv_bench.perception.params import PerceptionParams, step_seconds
 from t2fpv_bench.perception.render import rasterise, silhouettes
-from t2fpv_bench.perception.tracker import track_windows
+from t2fpv_bench.perception.tracker import KalmanNoise, track_windows
 from t2fpv_bench.raw import RawTrajectories
 
 #: Observed frames per window.
@@ -62,8 +63,44 @@ class ImagePerception:
 
 
 @dataclass(frozen=True, eq=False)
+class WindowDetections:
+    """What the ego of every window saw in its 8 observed frames, before tracking (see
+    :func:`observe_windows`)."""
+
+    ego_heading: np.ndarray  # float64 [W, 8]
+    vis_window: np.ndarray  # int64 [V]
+    vis_ped: np.ndarray  # int64 [V]
+    vis_pixels: np.ndarray  # int32 [V, 8]
+    det_window: np.ndarray  # int64 [D] sorted
+    det_step: np.ndarray  # int64 [D]
+    det_xy: np.ndarray  # float64 [D, 2]
+    det_ped: np.ndarray  # int64 [D] the detected pedestrian's column, -1 for false positives
+    det_heading: np.ndarray  # float64 [D]
+    det_score: np.ndarray  # float64 [D]
+
+    @property
+    def num_windows(self) -> int:
+        """Number of windows ``W``."""
+        return len(self.ego_heading)
+
+    def select(self, windows: np.ndarray) -> WindowDetections:
+        """The detections of windows ``windows`` (int64 [n], increasing indices), renumbered
+        ``0 .. n - 1`` in that order."""
+        windows = np.asarray(windows, dtype=np.int64)
+        new = np.full(self.num_windows, -1, dtype=np.int64)
+        new[windows] = np.arange(len(windows))
+        v = new[self.vis_window] >= 0
+        d = new[self.det_window] >= 0
+        return WindowDetections(
+            self.ego_heading[windows], new[self.vis_window[v]], self.vis_ped[v],
+            self.vis_pixels[v], new[self.det_window[d]], self.det_step[d], self.det_xy[d],
+            self.det_ped[d], self.det_heading[d], self.det_score[d])
+
+
+@dataclass(frozen=True, eq=False)
 class WindowPerception:
-    """Perception of every window (see :func:`perceive_windows`)."""
+    """Perception of every window (see :func:`perceive_windows`): the fields of
+    :class:`WindowDetections` and the tracker's confirmed tracks ``trk_*``."""
 
     ego_heading: np.ndarray  # float64 [W, 8]
     vis_window: np.ndarray  # int64 [V]
@@ -80,6 +117,7 @@ class WindowPerception:
     det_heading: np.ndarray  # float64 [D]
     det_score: np.ndarray  # float64 [D]
     trk_score: np.ndarray  # float64 [M] track confidence (mean score of its detections)
+    trk_det: np.ndarray  # int64 [M, 8] the detection (index into det_*) of each track point, -1
 
 
 def scene_headings(traj: RawTrajectories, params: PerceptionParams) -> np.ndarray:
@@ -192,16 +230,24 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
 
 
 def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: PerceptionParams,
-                     seed: int) -> WindowPerception:
-    """Perceive the 8 observed frames of every window of one raw split file.
+                     seed: int, noise: KalmanNoise | None = None) -> WindowPerception:
+    """Perceive the 8 observed frames of every window of one raw split file and track them.
+
+    :func:`observe_windows` then :func:`track_detections` with the Kalman ``noise`` (default:
+    the fixed noise of ``params``).
+    """
+    return track_detections(observe_windows(traj, windows, params, seed), traj, params, noise)
+
+
+def observe_windows(traj: RawTrajectories, windows: np.ndarray, params: PerceptionParams,
+                    seed: int) -> WindowDetections:
+    """Render and detect the 8 observed frames of every window of one raw split file.
 
     ``windows`` int64 [W, 2] rows are (ego column into ``traj.ped_ids``, start row into
     ``traj.frames``); window ``w`` observes frame rows ``start .. start + 7``.  Every needed
-    (ego, frame) image is rendered and detected once; the tracker runs per window with the
-    file's step time (:func:`~t2fpv_bench.perception.params.step_seconds`).  ``vis_*`` lists
-    every other pedestrian present in at least one observed frame of the window with its
-    visible pixel count per step (0 where absent or hidden); ``det_*`` are the raw detections
-    of each window step; ``trk_*`` the confirmed tracks (NaN where a track has no point).
+    (ego, frame) image is rendered and detected once.  ``vis_*`` lists every other pedestrian
+    present in at least one observed frame of the window with its visible pixel count per step
+    (0 where absent or hidden); ``det_*`` are the raw detections of each window step.
     """
     windows = np.asarray(windows, dtype=np.int64).reshape(-1, 2)
     n_frames, n_peds = traj.present.shape
@@ -243,25 +289,43 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
     src = np.repeat(d_lo.ravel(), cnt) + (np.arange(total) - offs)
     det_window = flat_ws // OBS_LEN
     det_step = flat_ws % OBS_LEN
-    det_xy = img.det_xy[src]
-    det_heading = img.det_heading[src]
-    det_score = img.det_score[src]
-    trk = track_windows(det_window, det_step, det_xy, det_heading, len(windows),
-                        step_seconds(traj.name), params, OBS_LEN, det_score=det_score)
-    return WindowPerception(
+    return WindowDetections(
         ego_heading=np.asarray(ego_heading, dtype=np.float64),
         vis_window=vis_window.astype(np.int64),
         vis_ped=vis_ped.astype(np.int64),
         vis_pixels=vis_pixels.astype(np.int32),
+        det_window=det_window.astype(np.int64),
+        det_step=det_step.astype(np.int64),
+        det_xy=img.det_xy[src],
+        det_ped=img.det_ped[src],
+        det_heading=img.det_heading[src],
+        det_score=img.det_score[src],
+    )
+
+
+def track_detections(dets: WindowDetections, traj: RawTrajectories, params: PerceptionParams,
+                     noise: KalmanNoise | None = None) -> WindowPerception:
+    """Run the tracker on every window of ``dets`` (of raw file ``traj``, with its step time
+    :func:`~t2fpv_bench.perception.params.step_seconds`); ``trk_*`` are the confirmed tracks
+    (NaN where a track has no point)."""
+    trk = track_windows(dets.det_window, dets.det_step, dets.det_xy, dets.det_heading,
+                        dets.num_windows, step_seconds(traj.name), params, OBS_LEN,
+                        det_score=dets.det_score, noise=noise)
+    return WindowPerception(
+        ego_heading=dets.ego_heading,
+        vis_window=dets.vis_window,
+        vis_ped=dets.vis_ped,
+        vis_pixels=dets.vis_pixels,
         trk_window=trk.window,
         trk_id=trk.track_id,
         trk_xy=trk.xy,
         trk_heading=trk.heading,
-        det_window=det_window.astype(np.int64),
-        det_step=det_step.astype(np.int64),
-        det_xy=det_xy,
-        det_ped=img.det_ped[src],
-        det_heading=det_heading,
-        det_score=det_score,
+        det_window=dets.det_window,
+        det_step=dets.det_step,
+        det_xy=dets.det_xy,
+        det_ped=dets.det_ped,
+        det_heading=dets.det_heading,
+        det_score=dets.det_score,
         trk_score=trk.score,
+        trk_det=trk.det_index,
     )

@@ -40,14 +40,57 @@ class KalmanModel:
     P0: np.ndarray  # [4, 4] covariance of a new track
 
 
-def kalman_model(dt: float, params: PerceptionParams) -> KalmanModel:
-    """Return the Kalman matrices for a step of ``dt`` seconds."""
+@dataclass(frozen=True)
+class KalmanNoise:
+    """The tracker's noise model: measurement covariance and white-noise acceleration variance.
+
+    ``measurement_cov`` is the 2x2 ground-plane covariance (m^2) of a detection's position
+    error, ``accel_var`` the variance (m^2/s^4) of the piecewise-constant white-noise
+    acceleration of the constant-velocity model (filterpy ``Q_discrete_white_noise``).  Built
+    from :class:`PerceptionParams` (:meth:`from_params`) or estimated from detections against
+    the ground truth (:func:`t2fpv_bench.perception.noise.estimate_noise`).
+    """
+
+    measurement_cov: tuple[tuple[float, float], tuple[float, float]]
+    accel_var: float
+
+    def __post_init__(self) -> None:
+        cov = np.asarray(self.measurement_cov, dtype=np.float64)
+        if cov.shape != (2, 2) or not np.isfinite(cov).all() or cov[0, 0] <= 0 \
+                or np.linalg.det(cov) <= 0 or not np.allclose(cov, cov.T):
+            raise ValueError("KalmanNoise.measurement_cov must be a symmetric positive definite "
+                             f"2x2 matrix, got {self.measurement_cov!r}")
+        if not (np.isfinite(self.accel_var) and self.accel_var > 0):
+            raise ValueError(f"KalmanNoise.accel_var must be > 0, got {self.accel_var!r}")
+        object.__setattr__(self, "measurement_cov",
+                           tuple(tuple(float(v) for v in row) for row in cov))
+        object.__setattr__(self, "accel_var", float(self.accel_var))
+
+    @classmethod
+    def from_params(cls, params: PerceptionParams) -> KalmanNoise:
+        """The fixed noise of ``params`` (isotropic ``measurement_sigma``, ``process_noise``)."""
+        s2 = float(params.measurement_sigma) ** 2
+        return cls(((s2, 0.0), (0.0, s2)), float(params.process_noise))
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain JSON-ready form (``measurement_cov`` as nested lists)."""
+        return {"measurement_cov": [list(r) for r in self.measurement_cov],
+                "accel_var": self.accel_var}
+
+
+def kalman_model(dt: float, params: PerceptionParams,
+                 noise: KalmanNoise | None = None) -> KalmanModel:
+    """Return the Kalman matrices for a step of ``dt`` seconds, with the noise of ``noise``
+    (default: the fixed noise of ``params``, :meth:`KalmanNoise.from_params`)."""
+    if noise is None:
+        noise = KalmanNoise.from_params(params)
     f1 = np.array([[1.0, dt], [0.0, 1.0]])
     F = np.kron(np.eye(2), f1)
     H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-    Q = Q_discrete_white_noise(dim=2, dt=dt, var=params.process_noise, block_size=2)
-    R = np.eye(2) * params.measurement_sigma**2
-    P0 = np.diag([params.measurement_sigma**2, params.init_velocity_sigma**2] * 2)
+    Q = Q_discrete_white_noise(dim=2, dt=dt, var=noise.accel_var, block_size=2)
+    R = np.asarray(noise.measurement_cov, dtype=np.float64)
+    P0 = np.diag([0.0, params.init_velocity_sigma**2] * 2)
+    P0[np.ix_([0, 2], [0, 2])] = R
     return KalmanModel(F, H, np.asarray(Q, dtype=np.float64), R, P0)
 
 
@@ -92,6 +135,7 @@ class Tracks:
     xy: np.ndarray  # float64 [M, S, 2], NaN where no point
     heading: np.ndarray  # float64 [M, S], NaN where no point
     score: np.ndarray  # float64 [M] track confidence
+    det_index: np.ndarray  # int64 [M, S] the detection (row of the input) of each point, -1
 
 
 def bev_iou(a: np.ndarray, b: np.ndarray, size: float) -> np.ndarray:
@@ -160,12 +204,14 @@ def _assign(pair_trk: np.ndarray, pair_det: np.ndarray, iou: np.ndarray, pair_wi
 def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarray,
                   det_heading: np.ndarray, n_windows: int, dt: float,
                   params: PerceptionParams, n_steps: int = 8,
-                  det_score: np.ndarray | None = None) -> Tracks:
+                  det_score: np.ndarray | None = None,
+                  noise: KalmanNoise | None = None) -> Tracks:
     """Track the detections of every window independently over ``n_steps`` steps.
 
     Detections are rows ``(det_window, det_step, det_xy [D, 2], det_heading, det_score)``
-    (scores default to 1); ``dt`` is the seconds per step.  Returns the confirmed tracks,
-    ordered by window then track id.
+    (scores default to 1); ``dt`` is the seconds per step; ``noise`` the Kalman noise (default:
+    the fixed noise of ``params``).  Returns the confirmed tracks, ordered by window then track
+    id.
     """
     det_window = np.asarray(det_window, dtype=np.int64)
     det_step = np.asarray(det_step, dtype=np.int64)
@@ -173,7 +219,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
     det_heading = np.asarray(det_heading, dtype=np.float64)
     det_score = (np.ones(len(det_window)) if det_score is None
                  else np.asarray(det_score, dtype=np.float64))
-    model = kalman_model(dt, params)
+    model = kalman_model(dt, params, noise)
     nmax = len(det_window)
     win = np.zeros(nmax, dtype=np.int64)
     x = np.zeros((nmax, 4))
@@ -184,6 +230,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
     alive = np.zeros(nmax, dtype=bool)
     out_xy = np.full((nmax, n_steps, 2), np.nan)
     out_hd = np.full((nmax, n_steps), np.nan)
+    out_det = np.full((nmax, n_steps), -1, dtype=np.int64)
     used = np.zeros(nmax, dtype=bool)
     n_tracks = 0
     order = np.lexsort((det_window, det_step))  # by step, then window
@@ -216,6 +263,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
             score_sum[matched_t] += det_score[matched_d]
             out_xy[matched_t, k] = x[matched_t][:, [0, 2]]
             out_hd[matched_t, k] = det_heading[matched_d]
+            out_det[matched_t, k] = matched_d
         miss[live] += 1
         miss[matched_t] = 0
         alive[live[miss[live] > params.max_age]] = False
@@ -236,6 +284,7 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
             alive[sl] = True
             out_xy[sl, k] = det_xy[new_d]
             out_hd[sl, k] = det_heading[new_d]
+            out_det[sl, k] = new_d
             n_tracks += nb
     # numbering: birth order within each window; keep confirmed tracks
     idx = np.arange(n_tracks)
@@ -246,4 +295,4 @@ def track_windows(det_window: np.ndarray, det_step: np.ndarray, det_xy: np.ndarr
     tid[by_win] = np.arange(n_tracks) - first
     keep = by_win[hits[by_win] >= params.min_hits]
     return Tracks(win[keep].copy(), tid[keep], out_xy[keep], out_hd[keep],
-                  score_sum[keep] / np.maximum(hits[keep], 1))
+                  score_sum[keep] / np.maximum(hits[keep], 1), out_det[keep])

@@ -39,6 +39,12 @@ def test_render_writes_png_and_json(raw_dir: Path, tmp_path: Path, case, capsys)
     summary = json.loads(capsys.readouterr().out)
     assert summary["ego"] == ego and summary["frame"] == frame
     assert summary["file"] == FILE
+    # the tracks use the noise the dataset uses for this file: fold zara1's train split estimate
+    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+    from t2fpv_bench.perception import PerceptionParams
+
+    _, record = read_fold_noise(raw_dir, "zara1", PerceptionParams(), 0)
+    assert summary["kalman_noise"] == json.loads(json.dumps({"fold": "zara1", **record}))
     img = cv2.imread(str(out))
     assert img.shape == (480, 640 + 480, 3)
     assert len(summary["visible_pixels"]) == 3  # this ego sees three pedestrians

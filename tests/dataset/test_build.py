@@ -331,3 +331,43 @@ def test_format_1_datasets_still_open_and_verify(bev, tmp_path, capsys):
     _edit_manifest(old, lambda m: m.update(raw_values={}))
     with pytest.raises(DatasetError, match="format_version 1 with a format-2 field"):
         Dataset.open(old)
+
+
+def test_kalman_noise_is_estimated_per_fold_from_its_train_split(tiny_raw, sim_pair, tmp_path):
+    import shutil
+
+    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+    from t2fpv_bench.perception.params import PerceptionParams
+
+    manifest = json.loads((sim_pair[0] / "manifest.json").read_text())
+    kalman = manifest["params"]["kalman_noise"]
+    assert kalman["estimated_from"] == "train" and set(kalman["folds"]) == set(FOLDS)
+    params = PerceptionParams()
+    for fold in ("eth", "zara2"):
+        _, record = read_fold_noise(tiny_raw, fold, params, 0)
+        assert json.loads(json.dumps(record)) == kalman["folds"][fold]  # testcard = builder
+    # the test file of a fold does not inform its noise; a train file does
+    raw = tmp_path / "raw"
+    shutil.copytree(tiny_raw, raw)
+    test_file = raw / "eth" / "test" / "biwi_eth.txt"
+    test_file.write_text(_file_text("changed", n_peds=7))
+    eth = kalman["folds"]["eth"]
+    assert json.loads(json.dumps(read_fold_noise(raw, "eth", params, 0)[1])) == eth
+    train_file = raw / "eth" / "train" / "biwi_hotel_train.txt"
+    train_file.write_text(_file_text("changed too", n_peds=7))
+    assert read_fold_noise(raw, "eth", params, 0)[1]["accel_var"] != eth["accel_var"]
+
+
+def test_fixed_kalman_noise_records_no_estimate_and_tracks_differently(tiny_raw, sim_pair,
+                                                                       tmp_path):
+    from t2fpv_bench.perception.params import PerceptionParams
+
+    fixed = build_dataset(tiny_raw, tmp_path / "fixed", source="sim", progress=False,
+                          tracking_windows=3, params=PerceptionParams(kalman_noise="fixed"))
+    manifest = json.loads((fixed / "manifest.json").read_text())
+    assert "kalman_noise" not in manifest["params"]
+    assert manifest["params"]["perception"]["kalman_noise"] == "fixed"
+    a = np.load(sim_pair[0] / "eth" / "test.npz")
+    b = np.load(fixed / "eth" / "test.npz")
+    assert a["obs"].shape != b["obs"].shape or not np.array_equal(a["obs"], b["obs"],
+                                                                  equal_nan=True)

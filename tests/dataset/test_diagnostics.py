@@ -38,3 +38,29 @@ def test_wrong_identity_and_signed_radial_error() -> None:
     far = [b for b in d["error_by_distance"] if b["lo"] == 10.0][0]
     assert far["points"] == 6 and far["radial_signed"] == pytest.approx(0.6, abs=1e-5)
     assert far["lateral_abs"] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_source_identity_share_counts_only_tracks_of_someone_else() -> None:
+    # two people 0.3 m apart: the right person's detections, 0.25 m off toward the neighbour,
+    # are nearer the neighbour (the nearest-GT test calls the row wrong); the tracker's source
+    # identity says the row is the person's own
+    t = np.arange(20)
+    xy = np.full((20, 3, 2), np.nan)
+    xy[:, 0] = np.stack([0.1 * t, np.zeros(20)], 1)  # ego, id 1
+    xy[:, 1] = np.stack([0.1 * t + 5.0, np.zeros(20)], 1)  # id 2
+    xy[:, 2] = np.stack([0.1 * t + 5.0, np.full(20, 0.3)], 1)  # id 3, beside id 2
+    traj = RawTrajectories("f.txt", "ab" * 32, t * 10, np.array([1, 2, 3]), xy)
+    gt = xy[:8, [0, 1, 2]].transpose(1, 0, 2)
+    obs = gt.copy()
+    obs[1, :, 1] += 0.25  # id 2 seen nearer id 3
+    arrays = {"scene_start": np.array([0, 3]), "obs": obs.astype(np.float32),
+              "valid": np.ones((3, 8), bool), "gt_hist": gt.astype(np.float32),
+              "is_ego": np.array([True, False, False]), "file_index": np.zeros(3, np.int32),
+              "window_start": np.zeros(3, np.int64), "ego_id": np.ones(3, np.int64),
+              "agent_id": np.array([1, 2, 3])}
+    d = split_diagnostics(arrays, [traj], own_points=np.array([8, 8, 4]))
+    assert d["wrong_identity_share"] == pytest.approx(0.5)  # row id 2 by nearest GT
+    assert d["wrong_source_share"] == pytest.approx(0.5)  # row id 3: 4 of 8 points its own
+    assert "wrong_source_share" not in split_diagnostics(arrays, [traj])
+    d = split_diagnostics(arrays, [traj], own_points=np.array([8, 8, 5]))
+    assert d["wrong_source_share"] == 0.0 and d["wrong_source_error_share"] == 0.0

@@ -1,0 +1,111 @@
+"""The tracker's Kalman noise per fold, estimated from that fold's train split only.
+
+For every fold the builder (and :mod:`.testcard`) perceives :data:`NOISE_WINDOWS` ego windows
+evenly spaced over the canonical window order of the train split's files, takes the distinct
+images of their observed frames, and gathers the position errors of the true detections
+against the GT; the process noise comes from the GT motion of the same files (all pedestrians,
+all frames).  :mod:`t2fpv_bench.perception.noise` turns the moments into a ``KalmanNoise``; the
+test split of a fold is therefore tracked with noise that has never seen the test scene.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from t2fpv_bench.constants import OBS_LEN
+from t2fpv_bench.dataset.windows import ego_windows
+from t2fpv_bench.perception.noise import (
+    ERROR_MOMENTS,
+    accel_moments,
+    error_moments,
+    estimate_noise,
+)
+from t2fpv_bench.perception.params import step_seconds
+from t2fpv_bench.perception.tracker import KalmanNoise
+from t2fpv_bench.raw import RawTrajectories
+
+#: Ego windows per train split whose detections estimate the measurement noise.
+NOISE_WINDOWS = 500
+
+
+def noise_jobs(trajs: list[RawTrajectories], params: Any, seed: int,
+               n_windows: int = NOISE_WINDOWS) -> list[tuple[RawTrajectories, np.ndarray, Any,
+                                                             int]]:
+    """Return the perception jobs ``(traj, windows int64 [n, 2], params, seed)`` of a train
+    split's files (in split order): ``n_windows`` windows evenly spaced over all their ego
+    windows in canonical order (all when fewer); files without a sampled window are left out."""
+    wins = [ego_windows(t) for t in trajs]
+    total = sum(len(w) for w in wins)
+    if not total:
+        return []
+    pick = np.unique(np.linspace(0, total - 1, min(total, n_windows)).round().astype(np.int64))
+    jobs = []
+    offset = 0
+    for t, w in zip(trajs, wins, strict=True):
+        local = pick[(pick >= offset) & (pick < offset + len(w))] - offset
+        offset += len(w)
+        if len(local):
+            jobs.append((t, w[local], params, int(seed)))
+    return jobs
+
+
+def job_error_moments(job: tuple[RawTrajectories, np.ndarray, Any, int]) -> np.ndarray:
+    """Return float64 [6] detection error moments (:func:`~t2fpv_bench.perception.noise.
+    error_moments`) of the distinct images of the job's windows' observed frames."""
+    from t2fpv_bench.perception import perceive_images
+
+    traj, windows, params, seed = job
+    n_frames = len(traj.frames)
+    key = np.unique((windows[:, 0][:, None] * n_frames + windows[:, 1][:, None]
+                     + np.arange(OBS_LEN)[None, :]).ravel())
+    img = perceive_images(traj, key // n_frames, key % n_frames, params, seed)
+    true = img.det_ped >= 0
+    row = img.pair_row[img.det_pair[true]]
+    gt = traj.xy[row, img.det_ped[true]]
+    return error_moments(img.det_xy[true], gt)
+
+
+def split_accel_moments(trajs: list[RawTrajectories]) -> np.ndarray:
+    """Return the summed acceleration moments of the GT motion of ``trajs`` (each file with
+    its own step time)."""
+    return np.sum([accel_moments(t.xy, t.present, step_seconds(t.name)) for t in trajs], axis=0)
+
+
+def fit_noise(errors: list[np.ndarray], trajs: list[RawTrajectories]
+              ) -> tuple[KalmanNoise, dict[str, Any]]:
+    """Return the noise estimated from the job moments ``errors`` (of :func:`noise_jobs`) and
+    the GT motion of the train split ``trajs``, and the manifest record of the estimate."""
+    err = np.sum(errors, axis=0) if errors else np.zeros(ERROR_MOMENTS)
+    acc = split_accel_moments(trajs)
+    noise = estimate_noise(err, acc)
+    record = {**noise.to_dict(), "detections": int(err[0]),
+              "acceleration_samples": int(acc[0]),
+              "measurement_mean": [float(err[1] / err[0]), float(err[2] / err[0])]}
+    return noise, record
+
+
+def read_fold_noise(raw_dir: Any, fold: str, params: Any, seed: int, workers: int = 1
+                    ) -> tuple[KalmanNoise | None, dict[str, Any] | None]:
+    """Return the noise of ``fold`` estimated from its train split files under ``raw_dir``
+    exactly as the builder does, and its record; ``(None, None)`` with ``kalman_noise``
+    ``"fixed"``."""
+    from pathlib import Path
+
+    from t2fpv_bench.raw import read_split_file, split_files
+
+    if getattr(params, "kalman_noise", "fixed") != "train":
+        return None, None
+    raw_dir = Path(raw_dir)
+    trajs = [read_split_file(p, p.relative_to(raw_dir).as_posix())
+             for p in split_files(raw_dir, fold, "train")]
+    jobs = noise_jobs(trajs, params, seed)
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            moments = list(pool.map(job_error_moments, jobs))
+    else:
+        moments = [job_error_moments(j) for j in jobs]
+    return fit_noise(moments, trajs)
