@@ -108,7 +108,8 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
         "bp", "bped", "bvis", "bin", "bfull", "bvb", "bfb", "bh", "dp", "dped", "dxy", "dhd",
         "dsc", "dbx")}
     heights = body_heights(seed, rkey, traj.ped_ids, params)
-    buf = np.zeros((params.image_height, params.image_width), dtype=np.uint16)
+    # reused label buffer; uint8 while an image draws < 256 bodies (see rasterise)
+    buf = np.zeros((params.image_height, params.image_width), dtype=np.uint8)
     for c0 in range(0, q_total, _CHUNK):
         qs = np.arange(c0, min(c0 + _CHUNK, q_total))
         eg, rw = pair_ego[qs], pair_row[qs]
