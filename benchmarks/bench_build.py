@@ -5,6 +5,8 @@ tree under 4 GiB.  Peak memory is sampled from /proc (sum of the RSS of this pro
 descendants, every 0.1 s) and cross-checked with ``getrusage`` (self + largest child).
 
 Run: ``python -m pytest benchmarks/bench_build.py -q -s`` (occupies both cores for minutes).
+With ``T2FPV_BENCH_BUILD_OUT=DIR`` (a directory that does not exist yet) the built dataset is
+kept there instead of a temporary directory, so the benchmarked build can be used.
 """
 
 from __future__ import annotations
@@ -76,7 +78,8 @@ class _PeakSampler:
 
 def test_full_sim_build(benchmark, tmp_path):
     raw = _raw_dir()
-    out = tmp_path / "sim"
+    keep = os.environ.get("T2FPV_BENCH_BUILD_OUT")
+    out = Path(keep) if keep else tmp_path / "sim"
     with _PeakSampler() as sampler:
         t0 = time.perf_counter()
         benchmark.pedantic(build_dataset, args=(raw, out),

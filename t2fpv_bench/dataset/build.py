@@ -13,10 +13,8 @@ in unit order, so the bytes do not depend on the number of workers.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
-import signal
 import sys
 import uuid
 from dataclasses import dataclass
@@ -48,6 +46,7 @@ from t2fpv_bench.dataset.format import (
 )
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
+from t2fpv_bench.dataset.pool import run_pool
 from t2fpv_bench.dataset.table2 import (
     AMOTA_DIST,
     IOU_MIN,
@@ -286,72 +285,6 @@ def _units(contents: dict[str, _Content], plans: list[_SplitPlan], source: str, 
     return units
 
 
-def _run_all(func: Any, items: list[Any], workers: int, progress: bool, desc: str,
-             unit: str) -> list[Any]:
-    """Return ``[func(item) for item in items]``, run in a pool of ``workers`` processes."""
-    from tqdm import tqdm
-
-    results: list[Any] = [None] * len(items)
-    bar = tqdm(total=len(items), desc=desc, unit=unit, file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
-    try:
-        if workers <= 1:
-            for i, item in enumerate(items):
-                results[i] = func(item)
-                bar.update(1)
-        else:
-            # workers ignore SIGINT: a Ctrl-C (sent to the whole process group) is the parent's
-            # to handle, and it ends the pool at once
-            pool = multiprocessing.get_context().Pool(workers, initializer=_ignore_sigint)
-            try:
-                jobs = [(i, func, item) for i, item in enumerate(items)]
-                for i, result in pool.imap_unordered(_run_indexed, jobs):
-                    results[i] = result
-                    bar.update(1)
-            except BaseException:
-                # failure or Ctrl-C: stop the running units too, not only the queued ones
-                pool.terminate()
-                pool.join()
-                raise
-            pool.close()
-            pool.join()
-    finally:
-        bar.close()
-    return results
-
-
-def _run_indexed(job: tuple[int, Any, Any]) -> tuple[int, Any]:
-    return job[0], job[1](job[2])
-
-
-def _fold_noise(contents: dict[str, _Content], plans: list[_SplitPlan], params: Any, seed: int,
-                workers: int, progress: bool) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Return every fold's Kalman noise estimated from its train split
-    (:mod:`.kalman_fit`) and the manifest records of the estimates; none with ``kalman_noise``
-    ``"fixed"``."""
-    if getattr(params, "kalman_noise", "fixed") != "train":
-        return {}, {}
-    from t2fpv_bench.dataset.kalman_fit import fit_noise, job_error_moments, noise_jobs
-
-    train = {p.fold: [contents[sha].traj for sha in p.contents] for p in plans
-             if p.split == "train"}
-    jobs = {fold: noise_jobs(trajs, params, seed) for fold, trajs in train.items()}
-    flat = [j for fold in train for j in jobs[fold]]
-    moments = _run_all(job_error_moments, flat, workers, progress,
-                       "build: Kalman noise from the train splits", "file")
-    noise, records = {}, {}
-    offset = 0
-    for fold, trajs in train.items():
-        n = len(jobs[fold])
-        noise[fold], records[fold] = fit_noise(moments[offset:offset + n], trajs)
-        offset += n
-    return noise, records
-
-
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
                   scenes: dict[tuple[str, str], Scenes],
                   union_index: dict[tuple[str, str], np.ndarray]
@@ -446,10 +379,16 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     params = _default_params(params)
     contents, plans, raw_hashes, raw_values = _plan(raw_dir, int(tracking_windows))
     workers = max(1, int(workers))
-    noise, kalman = (_fold_noise(contents, plans, params, seed, workers, progress)
-                     if source == "sim" else ({}, {}))
+    noise: dict[str, Any] = {}
+    kalman: dict[str, Any] = {}
+    if source == "sim":
+        from t2fpv_bench.dataset.kalman_fit import fold_noises
+
+        train = {p.fold: [contents[sha].traj for sha in p.contents] for p in plans
+                 if p.split == "train"}
+        noise, kalman = fold_noises(train, params, seed, workers, progress)
     units = _units(contents, plans, source, params, seed, noise)
-    results = _run_all(_run_unit, units, workers, progress, "build: perceive + assemble", "unit")
+    results = run_pool(_run_unit, units, workers, progress, "build: perceive + assemble", "unit")
 
     # every fold's scenes of every content, in the order of the windows that fold needs
     scenes: dict[tuple[str, str], Scenes] = {}

@@ -100,12 +100,28 @@ def read_fold_noise(raw_dir: Any, fold: str, params: Any, seed: int, workers: in
     raw_dir = Path(raw_dir)
     trajs = [read_split_file(p, p.relative_to(raw_dir).as_posix())
              for p in split_files(raw_dir, fold, "train")]
-    jobs = noise_jobs(trajs, params, seed)
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
+    noise, records = fold_noises({fold: trajs}, params, seed, workers, progress=False)
+    return noise[fold], records[fold]
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            moments = list(pool.map(job_error_moments, jobs))
-    else:
-        moments = [job_error_moments(j) for j in jobs]
-    return fit_noise(moments, trajs)
+
+def fold_noises(train: dict[str, list[RawTrajectories]], params: Any, seed: int,
+                workers: int = 1, progress: bool = False
+                ) -> tuple[dict[str, KalmanNoise], dict[str, Any]]:
+    """Return every fold's Kalman noise estimated from its train split files ``train[fold]``
+    and the manifest records of the estimates; none (two empty dicts) with ``kalman_noise``
+    ``"fixed"``."""
+    from t2fpv_bench.dataset.pool import run_pool
+
+    if getattr(params, "kalman_noise", "fixed") != "train":
+        return {}, {}
+    jobs = {fold: noise_jobs(trajs, params, seed) for fold, trajs in train.items()}
+    flat = [j for fold in train for j in jobs[fold]]
+    moments = run_pool(job_error_moments, flat, workers, progress,
+                       "build: Kalman noise from the train splits", "file")
+    noise, records = {}, {}
+    offset = 0
+    for fold, trajs in train.items():
+        n = len(jobs[fold])
+        noise[fold], records[fold] = fit_noise(moments[offset:offset + n], trajs)
+        offset += n
+    return noise, records
