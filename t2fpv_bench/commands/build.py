@@ -6,6 +6,8 @@ import argparse
 import json
 import time
 
+from t2fpv_bench.dataset.format import LADDER
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``build``."""
@@ -14,8 +16,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--raw", metavar="DIR", default=None,
                    help="raw data directory (default: $T2FPV_BENCH_RAW, else the fetched cache)")
     p.add_argument("--out", metavar="DIR", required=True, help="dataset directory to create")
-    p.add_argument("--source", choices=("sim", "bev"), default="sim",
-                   help="perception source: sim (simulated FPV, default) or bev (top-down)")
+    p.add_argument("--source", choices=LADDER, default="sim",
+                   help="perception source: sim (simulated FPV, default) or bev (top-down), "
+                   "or a rung of the ablation ladder between them, each adding one error to "
+                   "the one before: fov (bev + field of view: GT points where in view), "
+                   "occlusion (+ occlusion by other bodies), detector (+ detector noise and "
+                   "misses, identity known; sim then adds the tracker)")
     p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--tracking-windows", type=int, default=None, metavar="N",

@@ -44,6 +44,7 @@ from t2fpv_bench.dataset.format import (
     SPLIT_ARRAYS,
     content_hash,
 )
+from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
 from t2fpv_bench.dataset.table2 import (
@@ -67,8 +68,9 @@ from t2fpv_bench.errors import DatasetError
 from t2fpv_bench.jsonio import jsonable
 from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, split_files
 
-#: Perception sources.
-SOURCES = ("sim", "bev")
+#: Perception sources: ``sim``, ``bev`` and the intermediate rungs of the ablation ladder
+#: (:mod:`.ladder`: ``fov``, ``occlusion``, ``detector``).
+SOURCES = ("sim", "bev", *PERCEIVED_RUNGS)
 #: Most windows per work unit (fixed, so units do not depend on the worker count).
 CHUNK = 1024
 #: Most windows scored by the tracker metrics as one motmetrics sequence (speed only: the counts
@@ -102,6 +104,14 @@ def _run_unit(unit: _Unit) -> tuple[Scenes, np.ndarray, np.ndarray, list[dict[st
                 np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
     from t2fpv_bench.perception import perceive_windows
 
+    if unit.source in PERCEIVED_RUNGS:
+        from t2fpv_bench.perception import scene_headings
+
+        perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed, track=False)
+        table = scene_headings(unit.traj, unit.params)
+        return (assemble_rung(unit.source, unit.traj, unit.windows, perc, table),
+                np.zeros((0, len(COUNT_FIELDS))),
+                np.zeros((0, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))), [])
     perc = perceive_windows(unit.traj, unit.windows, unit.params, unit.seed)
     scenes = assemble_sim(unit.traj, unit.windows, perc)
     counts = group_counts(unit.traj, unit.windows, perc, unit.eval_groups)
@@ -333,6 +343,10 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS) -> 
         out["tracking_eval"] = {"max_dist": MAX_DIST, "windows_per_split": eval_windows,
                                 "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
                                 "amota_score_grid": list(TRACK_SCORE_GRID)}
+    elif source in PERCEIVED_RUNGS:
+        out["assembly"] = {"min_pixels": MIN_PIXELS, "min_visible_frames": MIN_VISIBLE_FRAMES}
+        if source == "detector":
+            out["assembly"]["min_track_points"] = MIN_TRACK_POINTS
     out["perception"] = params.to_dict()
     return out
 

@@ -15,6 +15,17 @@ READ_FORMAT_VERSIONS = (1, 2)
 #: data.  Builder 1 recorded the package version ("0.1.0") instead.
 BUILDER_VERSION = 2
 MANIFEST = "manifest.json"
+#: The manifest's ``source`` values in ablation-ladder order, each rung adding one perception
+#: error to the one before (:mod:`t2fpv_bench.dataset.ladder`); ``sim`` is the default dataset.
+LADDER = ("bev", "fov", "occlusion", "detector", "sim")
+#: What each rung adds to the rung before it.
+RUNG_ADDS = {
+    "bev": "nothing (top-down, perfect histories)",
+    "fov": "field of view (GT points where in view, perfect identity)",
+    "occlusion": "occlusion by other bodies (GT points where visible)",
+    "detector": "detector noise and misses (identity still known, no tracker)",
+    "sim": "tracking (identity switches, fragments): the full FPV simulation",
+}
 #: Manifest fields that do not describe the data, so the format-2 content hash leaves them out:
 #: the hash itself, the byte sha256 of the raw files (line endings and spacing; their parsed
 #: values are in ``raw_values``) and the package version that ran the builder.

@@ -69,6 +69,7 @@ class WindowPerception:
     vis_window: np.ndarray  # int64 [V]
     vis_ped: np.ndarray  # int64 [V]
     vis_pixels: np.ndarray  # int32 [V, 8]
+    vis_in_image: np.ndarray  # float64 [V, 8] un-occluded silhouette area in the image (px)
     trk_window: np.ndarray  # int64 [M]
     trk_id: np.ndarray  # int64 [M]
     trk_xy: np.ndarray  # float64 [M, 8, 2]
@@ -192,7 +193,7 @@ def perceive_images(traj: RawTrajectories, pair_ego: np.ndarray, pair_row: np.nd
 
 
 def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: PerceptionParams,
-                     seed: int) -> WindowPerception:
+                     seed: int, track: bool = True) -> WindowPerception:
     """Perceive the 8 observed frames of every window of one raw split file.
 
     ``windows`` int64 [W, 2] rows are (ego column into ``traj.ped_ids``, start row into
@@ -200,8 +201,11 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
     (ego, frame) image is rendered and detected once; the tracker runs per window with the
     file's step time (:func:`~t2fpv_bench.perception.params.step_seconds`).  ``vis_*`` lists
     every other pedestrian present in at least one observed frame of the window with its
-    visible pixel count per step (0 where absent or hidden); ``det_*`` are the raw detections
-    of each window step; ``trk_*`` the confirmed tracks (NaN where a track has no point).
+    visible pixel count per step (0 where absent or hidden) and the area of its silhouette
+    inside the image ignoring every other body (``vis_in_image``: the field of view alone; 0
+    where absent or not drawn); ``det_*`` are the raw detections of each window step;
+    ``trk_*`` the confirmed tracks (NaN where a track has no point; none without ``track``,
+    which skips the tracker).
     """
     windows = np.asarray(windows, dtype=np.int64).reshape(-1, 2)
     n_frames, n_peds = traj.present.shape
@@ -232,6 +236,7 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
     pos = np.clip(np.searchsorted(body_key, look), 0, max(len(body_key) - 1, 0))
     hit = (body_key[pos] == look) if len(body_key) else np.zeros(look.shape, dtype=bool)
     vis_pixels = np.where(hit, img.body_visible[pos] if len(body_key) else 0, 0)
+    vis_in_image = np.where(hit, img.body_in_image[pos] if len(body_key) else 0.0, 0.0)
 
     # detections of every window step
     d_lo = np.searchsorted(img.det_pair, win_pair, side="left")  # [W, 8]
@@ -246,13 +251,16 @@ def perceive_windows(traj: RawTrajectories, windows: np.ndarray, params: Percept
     det_xy = img.det_xy[src]
     det_heading = img.det_heading[src]
     det_score = img.det_score[src]
-    trk = track_windows(det_window, det_step, det_xy, det_heading, len(windows),
-                        step_seconds(traj.name), params, OBS_LEN, det_score=det_score)
+    fed = slice(None) if track else slice(0, 0)  # without ``track`` the tracker sees nothing
+    trk = track_windows(det_window[fed], det_step[fed], det_xy[fed], det_heading[fed],
+                        len(windows), step_seconds(traj.name), params, OBS_LEN,
+                        det_score=det_score[fed])
     return WindowPerception(
         ego_heading=np.asarray(ego_heading, dtype=np.float64),
         vis_window=vis_window.astype(np.int64),
         vis_ped=vis_ped.astype(np.int64),
         vis_pixels=vis_pixels.astype(np.int32),
+        vis_in_image=np.asarray(vis_in_image, dtype=np.float64).reshape(-1, OBS_LEN),
         trk_window=trk.window,
         trk_id=trk.track_id,
         trk_xy=trk.xy,
