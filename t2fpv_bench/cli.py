@@ -32,6 +32,7 @@ COMMAND_MODULES = (
     "predict",
     "evaluate",
     "impute",
+    "ablate",
     "run",
     "grid",
     "submit",

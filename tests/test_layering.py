@@ -19,7 +19,7 @@ LAYERS = {
     **dict.fromkeys(("api", "nn", "registry", "imputers", "correctors", "predictors",
                      "pipeline", "testing"), 4),
     **dict.fromkeys(("metrics", "predictions", "evaluation"), 5),
-    **dict.fromkeys(("training", "runs", "grid", "reports", "leaderboard"), 6),
+    **dict.fromkeys(("training", "runs", "grid", "reports", "leaderboard", "ablation"), 6),
     **dict.fromkeys(("commands", "cli", "__main__"), 7),
 }
 #: Deliberate upward imports ((importer, imported) -> reason); none today.

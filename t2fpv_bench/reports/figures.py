@@ -1,6 +1,8 @@
 """Figures as inline SVG text (matplotlib, Agg backend, deterministic output).
 
 * :func:`ade_per_fold` — grouped bars: minADE per fold per method, with the spread over seeds;
+* :func:`ladder_figure` — the ablation ladder: per fold, one bar per rung (each adding one FPV
+  error), in one panel per metric (a PNG, :func:`to_png`);
 * :func:`scene_figure` — the paper's Figure 3 style: one panel per method for one test scene,
   showing the raw detections, the imputed and corrected histories (when known), the
   ground-truth history and future, and the K predicted futures.
@@ -72,6 +74,47 @@ def ade_per_fold(methods: Sequence[tuple[str, dict[str, tuple[float, float | Non
     ax.set_axisbelow(True)
     ax.legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return to_svg(fig)
+
+
+def ladder_figure(panels: Sequence[tuple[str, dict[str, dict[str, float | None]]]],
+                  rungs: Sequence[str], folds: Sequence[str], title: str) -> Any:
+    """The ablation ladder as a matplotlib figure: one panel per ``(y label, {rung: {fold:
+    value or None}})``, in each a group of bars per fold with one bar per rung (ladder order,
+    light to dark), the value written over each bar.  Close it with :func:`to_png`."""
+    plt = _plt()
+    n = max(len(rungs), 1)
+    width = 0.8 / n
+    fig, axes = plt.subplots(1, len(panels), squeeze=False,
+                             figsize=(max(4.5, 0.4 * n * len(folds) + 1.5) * len(panels), 3.6))
+    shades = plt.get_cmap("viridis")(np.linspace(0.9, 0.15, n))
+    x = np.arange(len(folds))
+    for ax, (label, values) in zip(axes[0], panels, strict=True):
+        for i, rung in enumerate(rungs):
+            ys = [values.get(rung, {}).get(f) for f in folds]
+            ys = [np.nan if v is None else float(v) for v in ys]
+            bars = ax.bar(x - 0.4 + width * (i + 0.5), ys, width * 0.92, color=shades[i],
+                          label=plain(rung))
+            for b, v in zip(bars, ys, strict=True):
+                if np.isfinite(v):
+                    ax.annotate(f"{v:.2f}", (b.get_x() + b.get_width() / 2, v), fontsize=5.5,
+                                ha="center", va="bottom", xytext=(0, 1),
+                                textcoords="offset points")
+        ax.set_xticks(x, [plain(f) for f in folds])
+        ax.set_ylabel(plain(label))
+        ax.grid(axis="y", color="#e3e6ea", linewidth=0.6)
+        ax.set_axisbelow(True)
+    axes[0][-1].legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.suptitle(plain(title), fontsize=9)
+    return fig
+
+
+def to_png(fig: Any, dpi: int = 130) -> bytes:
+    """The figure as PNG bytes (no timestamp or software metadata), then closed."""
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
 
 
 @dataclass(frozen=True)
