@@ -179,7 +179,8 @@ class Dataset:
 
     @property
     def source(self) -> str:
-        """The perception source (``sim`` or ``bev``)."""
+        """The perception source (``sim``, ``bev`` or an ablation rung, ``fov``, ``occlusion``,
+        ``detector``)."""
         return str(self.manifest["source"])
 
     @property
