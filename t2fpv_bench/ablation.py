@@ -140,14 +140,17 @@ def _plugins(imputer: str, predictor: str) -> tuple[Any, Any, dict[str, Any], di
 
 
 def score_split(sd: Any, imputer: Any, predictor: Any, seed: int = SAMPLE_SEED,
-                batch_scenes: int = BATCH_SCENES) -> tuple[dict[str, Any], np.ndarray]:
-    """Predict every agent of a ``SplitData`` (K = 20) and score it; return the metrics of
-    :func:`t2fpv_bench.metrics.summarize` and the per-agent minADE float64 [A]."""
+                batch_scenes: int = BATCH_SCENES,
+                progress: bool = False) -> tuple[dict[str, Any], np.ndarray]:
+    """Predict every agent of a ``SplitData`` (K = 20; a progress bar on stderr with
+    ``progress``) and score it; return the metrics of :func:`t2fpv_bench.metrics.summarize`
+    and the per-agent minADE float64 [A]."""
     from t2fpv_bench.metrics import min_ade_fde, missing_fraction, summarize
     from t2fpv_bench.pipeline import run_inference
 
     a = sd.arrays
-    pred = run_inference(sd, imputer, predictor, None, k=K, seed=seed, batch_scenes=batch_scenes)
+    pred = run_inference(sd, imputer, predictor, None, k=K, seed=seed, batch_scenes=batch_scenes,
+                         progress=progress)
     ade, fde = min_ade_fde(pred, a["gt_fut"])
     del pred
     return summarize(ade, fde, a["is_ego"], missing_fraction(a["valid"])), ade
@@ -226,7 +229,7 @@ def ablate(raw_dir: str | os.PathLike[str], out: str | os.PathLike[str],
         scores[rung], keys[rung], det_ade[rung] = {}, {}, {}
         for fold in folds:
             sd = ds.split(fold, "test")
-            summary, ade = score_split(sd, imp, pred)
+            summary, ade = score_split(sd, imp, pred, progress=progress)
             card = ds.stats.get(fold, {}).get("test", {})
             scores[rung][fold] = {
                 "num_ego": summary["num_ego"], "num_dets": summary["num_dets"],
