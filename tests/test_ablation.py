@@ -142,3 +142,15 @@ def test_common_rows():
     c = np.array([[0, 1, 2, 4]])
     masks = ablation.common_rows([a, b, c])
     assert [m.tolist() for m in masks] == [[False, True], [True, False, False], [True]]
+
+
+@pytest.mark.parametrize("rung", ["fov", "detector"])
+def test_testcard_perceives_a_rung_as_the_build_does(ladder, rung):
+    from t2fpv_bench.dataset.testcard import test_split_arrays
+    from t2fpv_bench.perception.params import PerceptionParams
+
+    raw, out, _ = ladder
+    mine, _ = test_split_arrays(raw, "zara1", PerceptionParams(), 0, source=rung)
+    built = Dataset.open(out / rung).split("zara1", "test").arrays
+    for name in ("scene_start", "obs", "valid", "heading", "gt_hist", "agent_id", "ego_id"):
+        np.testing.assert_array_equal(mine[name], built[name])

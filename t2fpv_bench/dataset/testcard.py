@@ -19,6 +19,8 @@ import numpy as np
 from t2fpv_bench.dataset.assemble import Scenes, assemble_bev, assemble_sim, concat_scenes
 from t2fpv_bench.dataset.card import split_card
 from t2fpv_bench.dataset.diagnostics import split_diagnostics
+from t2fpv_bench.dataset.format import LADDER
+from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.table2 import TRACK_SCORE_GRID, amota_amotp, summarize_detections
 from t2fpv_bench.dataset.tracking_eval import (
     COUNT_FIELDS,
@@ -42,6 +44,12 @@ def _unit(job: tuple[RawTrajectories, np.ndarray, Any, int, str]) -> Scenes:
 
         return assemble_bev(traj, windows, scene_headings(traj, params))
     from t2fpv_bench.perception import perceive_windows
+
+    if source in PERCEIVED_RUNGS:
+        from t2fpv_bench.perception import scene_headings
+
+        perc = perceive_windows(traj, windows, params, seed, track=False)
+        return assemble_rung(source, traj, windows, perc, scene_headings(traj, params))
 
     return assemble_sim(traj, windows, perceive_windows(traj, windows, params, seed))
 
@@ -162,7 +170,7 @@ def format_cards(cards: dict[str, dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m t2fpv_bench.dataset.testcard [--params JSON] [--folds a,b] [--seed N]
-    [--source sim|bev] [--out FILE]``: print (and save as JSON) the test-split cards."""
+    [--source RUNG] [--out FILE]``: print (and save as JSON) the test-split cards."""
     import argparse
     import dataclasses
     import json
@@ -176,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", default="{}", help="JSON object of PerceptionParams overrides")
     ap.add_argument("--folds", default=",".join(FOLDS))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--source", default="sim", choices=("sim", "bev"))
+    ap.add_argument("--source", default="sim", choices=LADDER)
     ap.add_argument("--workers", type=int, default=min(2, _os.cpu_count() or 1))
     ap.add_argument("--out", default=None, help="JSON file to write the cards to")
     args = ap.parse_args(argv)
