@@ -330,8 +330,8 @@ def ablation_figure(result: dict[str, Any]) -> bytes:
         return {r["rung"]: {g: r["folds"][g].get(key) for g in groups} for r in result["rungs"]}
 
     fig = ladder_figure(
-        [("detection minADE, rows common to all rungs (m)", values("common_det_min_ade")),
-         ("detection minADE, each rung's rows (m)", values("det_min_ade"))],
+        [("det minADE (m), rows in every rung", values("common_det_min_ade")),
+         ("det minADE (m), each rung's rows", values("det_min_ade"))],
         rungs, groups,
         f"where FPV error comes from: {result['imputer']['name']} + "
         f"{result['predictor']['name']}, each rung adds one error")

@@ -78,17 +78,17 @@ def ade_per_fold(methods: Sequence[tuple[str, dict[str, tuple[float, float | Non
 
 def ladder_figure(panels: Sequence[tuple[str, dict[str, dict[str, float | None]]]],
                   rungs: Sequence[str], folds: Sequence[str], title: str) -> Any:
-    """The ablation ladder as a matplotlib figure: one panel per ``(y label, {rung: {fold:
-    value or None}})``, in each a group of bars per fold with one bar per rung (ladder order,
+    """The ablation ladder as a matplotlib figure: one panel (a row) per ``(y label, {rung:
+    {fold: value or None}})``, in each a group of bars per fold with one bar per rung (ladder order,
     light to dark), the value written over each bar.  Close it with :func:`to_png`."""
     plt = _plt()
     n = max(len(rungs), 1)
     width = 0.8 / n
-    fig, axes = plt.subplots(1, len(panels), squeeze=False,
-                             figsize=(max(4.5, 0.4 * n * len(folds) + 1.5) * len(panels), 3.6))
+    fig, axes = plt.subplots(len(panels), 1, squeeze=False, sharex=True,
+                             figsize=(max(5.0, 0.3 * n * len(folds) + 1.5), 2.8 * len(panels)))
     shades = plt.get_cmap("viridis")(np.linspace(0.9, 0.15, n))
     x = np.arange(len(folds))
-    for ax, (label, values) in zip(axes[0], panels, strict=True):
+    for ax, (label, values) in zip(axes[:, 0], panels, strict=True):
         for i, rung in enumerate(rungs):
             ys = [values.get(rung, {}).get(f) for f in folds]
             ys = [np.nan if v is None else float(v) for v in ys]
@@ -103,7 +103,7 @@ def ladder_figure(panels: Sequence[tuple[str, dict[str, dict[str, float | None]]
         ax.set_ylabel(plain(label))
         ax.grid(axis="y", color="#e3e6ea", linewidth=0.6)
         ax.set_axisbelow(True)
-    axes[0][-1].legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    axes[0][0].legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.suptitle(plain(title), fontsize=9)
     return fig
 
