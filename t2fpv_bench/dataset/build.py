@@ -44,6 +44,7 @@ from t2fpv_bench.dataset.format import (
     SPLIT_ARRAYS,
     content_hash,
 )
+from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
 from t2fpv_bench.dataset.pool import run_pool
@@ -68,8 +69,9 @@ from t2fpv_bench.errors import DatasetError
 from t2fpv_bench.jsonio import jsonable
 from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, split_files
 
-#: Perception sources.
-SOURCES = ("sim", "bev")
+#: Perception sources: ``sim``, ``bev`` and the intermediate rungs of the ablation ladder
+#: (:mod:`.ladder`: ``fov``, ``occlusion``, ``detector``).
+SOURCES = ("sim", "bev", *PERCEIVED_RUNGS)
 #: Most windows per work unit (fixed, so units do not depend on the worker count).
 CHUNK = 1024
 #: Most windows scored by the tracker metrics as one motmetrics sequence (speed only: the counts
@@ -120,6 +122,12 @@ def _run_unit(unit: _Unit) -> list[_PartResult]:
     from t2fpv_bench.perception import observe_windows, track_detections
 
     dets = observe_windows(unit.traj, unit.windows, unit.params, unit.seed)
+    if unit.source in PERCEIVED_RUNGS:  # the ladder's rungs below sim: no tracker, no folds
+        from t2fpv_bench.perception import scene_headings
+
+        table = scene_headings(unit.traj, unit.params)
+        scenes = assemble_rung(unit.source, unit.traj, unit.windows, dets, table)
+        return [(scenes.select(part.rows), *no_counts) for part in unit.parts]
     out: list[_PartResult] = []
     for part in unit.parts:
         windows = unit.windows[part.rows]
@@ -349,6 +357,10 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS,
 
             out["kalman_noise"] = {"noise_windows_per_split": NOISE_WINDOWS,
                                    "estimated_from": "train", "folds": kalman}
+    elif source in PERCEIVED_RUNGS:
+        out["assembly"] = {"min_pixels": MIN_PIXELS, "min_visible_frames": MIN_VISIBLE_FRAMES}
+        if source == "detector":
+            out["assembly"]["min_track_points"] = MIN_TRACK_POINTS
     out["perception"] = params.to_dict()
     return out
 

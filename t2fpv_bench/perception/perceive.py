@@ -71,6 +71,7 @@ class WindowDetections:
     vis_window: np.ndarray  # int64 [V]
     vis_ped: np.ndarray  # int64 [V]
     vis_pixels: np.ndarray  # int32 [V, 8]
+    vis_in_image: np.ndarray  # float64 [V, 8] un-occluded silhouette area in the image (px)
     det_window: np.ndarray  # int64 [D] sorted
     det_step: np.ndarray  # int64 [D]
     det_xy: np.ndarray  # float64 [D, 2]
@@ -93,8 +94,8 @@ class WindowDetections:
         d = new[self.det_window] >= 0
         return WindowDetections(
             self.ego_heading[windows], new[self.vis_window[v]], self.vis_ped[v],
-            self.vis_pixels[v], new[self.det_window[d]], self.det_step[d], self.det_xy[d],
-            self.det_ped[d], self.det_heading[d], self.det_score[d])
+            self.vis_pixels[v], self.vis_in_image[v], new[self.det_window[d]], self.det_step[d],
+            self.det_xy[d], self.det_ped[d], self.det_heading[d], self.det_score[d])
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +107,7 @@ class WindowPerception:
     vis_window: np.ndarray  # int64 [V]
     vis_ped: np.ndarray  # int64 [V]
     vis_pixels: np.ndarray  # int32 [V, 8]
+    vis_in_image: np.ndarray  # float64 [V, 8] un-occluded silhouette area in the image (px)
     trk_window: np.ndarray  # int64 [M]
     trk_id: np.ndarray  # int64 [M]
     trk_xy: np.ndarray  # float64 [M, 8, 2]
@@ -248,7 +250,9 @@ def observe_windows(traj: RawTrajectories, windows: np.ndarray, params: Percepti
     ``traj.frames``); window ``w`` observes frame rows ``start .. start + 7``.  Every needed
     (ego, frame) image is rendered and detected once.  ``vis_*`` lists every other pedestrian
     present in at least one observed frame of the window with its visible pixel count per step
-    (0 where absent or hidden); ``det_*`` are the raw detections of each window step.
+    (0 where absent or hidden) and the area of its silhouette inside the image ignoring every
+    other body (``vis_in_image``: the field of view alone; 0 where absent or not drawn);
+    ``det_*`` are the raw detections of each window step.
     """
     windows = np.asarray(windows, dtype=np.int64).reshape(-1, 2)
     n_frames, n_peds = traj.present.shape
@@ -279,6 +283,7 @@ def observe_windows(traj: RawTrajectories, windows: np.ndarray, params: Percepti
     pos = np.clip(np.searchsorted(body_key, look), 0, max(len(body_key) - 1, 0))
     hit = (body_key[pos] == look) if len(body_key) else np.zeros(look.shape, dtype=bool)
     vis_pixels = np.where(hit, img.body_visible[pos] if len(body_key) else 0, 0)
+    vis_in_image = np.where(hit, img.body_in_image[pos] if len(body_key) else 0.0, 0.0)
 
     # detections of every window step
     d_lo = np.searchsorted(img.det_pair, win_pair, side="left")  # [W, 8]
@@ -295,6 +300,7 @@ def observe_windows(traj: RawTrajectories, windows: np.ndarray, params: Percepti
         vis_window=vis_window.astype(np.int64),
         vis_ped=vis_ped.astype(np.int64),
         vis_pixels=vis_pixels.astype(np.int32),
+        vis_in_image=np.asarray(vis_in_image, dtype=np.float64).reshape(-1, OBS_LEN),
         det_window=det_window.astype(np.int64),
         det_step=det_step.astype(np.int64),
         det_xy=img.det_xy[src],
@@ -317,6 +323,7 @@ def track_detections(dets: WindowDetections, traj: RawTrajectories, params: Perc
         vis_window=dets.vis_window,
         vis_ped=dets.vis_ped,
         vis_pixels=dets.vis_pixels,
+        vis_in_image=dets.vis_in_image,
         trk_window=trk.window,
         trk_id=trk.track_id,
         trk_xy=trk.xy,
