@@ -353,9 +353,9 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS,
                                 "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
                                 "amota_score_grid": list(TRACK_SCORE_GRID)}
         if kalman:
-            from t2fpv_bench.dataset.kalman_fit import NOISE_WINDOWS
+            from t2fpv_bench.dataset.kalman_fit import NOISE_IMAGES
 
-            out["kalman_noise"] = {"noise_windows_per_split": NOISE_WINDOWS,
+            out["kalman_noise"] = {"noise_images_per_split": NOISE_IMAGES,
                                    "estimated_from": "train", "folds": kalman}
     elif source in PERCEIVED_RUNGS:
         out["assembly"] = {"min_pixels": MIN_PIXELS, "min_visible_frames": MIN_VISIBLE_FRAMES}

@@ -1,11 +1,12 @@
 """The tracker's Kalman noise per fold, estimated from that fold's train split only.
 
-For every fold the builder (and :mod:`.testcard`) perceives :data:`NOISE_WINDOWS` ego windows
-evenly spaced over the canonical window order of the train split's files, takes the distinct
-images of their observed frames, and gathers the position errors of the true detections
-against the GT; the process noise comes from the GT motion of the same files (all pedestrians,
-all frames).  :mod:`t2fpv_bench.perception.noise` turns the moments into a ``KalmanNoise``; the
-test split of a fold is therefore tracked with noise that has never seen the test scene.
+For every fold the builder (and :mod:`.testcard`) perceives :data:`NOISE_IMAGES` ego images
+evenly spaced over every (frame, ego) image of the train split's files in which the ego is
+present (frame-major order, files in split order), and gathers the position errors of the true
+detections against the GT; the process noise comes from the GT motion of the same files (all
+pedestrians, all frames).  :mod:`t2fpv_bench.perception.noise` turns the moments into a
+``KalmanNoise``; the test split of a fold is therefore tracked with noise that has never seen
+the test scene.
 """
 
 from __future__ import annotations
@@ -14,8 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from t2fpv_bench.constants import OBS_LEN
-from t2fpv_bench.dataset.windows import ego_windows
 from t2fpv_bench.perception.noise import (
     ERROR_MOMENTS,
     accel_moments,
@@ -26,41 +25,39 @@ from t2fpv_bench.perception.params import step_seconds
 from t2fpv_bench.perception.tracker import KalmanNoise
 from t2fpv_bench.raw import RawTrajectories
 
-#: Ego windows per train split whose detections estimate the measurement noise.
-NOISE_WINDOWS = 500
+#: Ego images per train split whose detections estimate the measurement noise.
+NOISE_IMAGES = 1000
 
 
 def noise_jobs(trajs: list[RawTrajectories], params: Any, seed: int,
-               n_windows: int = NOISE_WINDOWS) -> list[tuple[RawTrajectories, np.ndarray, Any,
-                                                             int]]:
-    """Return the perception jobs ``(traj, windows int64 [n, 2], params, seed)`` of a train
-    split's files (in split order): ``n_windows`` windows evenly spaced over all their ego
-    windows in canonical order (all when fewer); files without a sampled window are left out."""
-    wins = [ego_windows(t) for t in trajs]
-    total = sum(len(w) for w in wins)
+               n_images: int = NOISE_IMAGES) -> list[tuple[RawTrajectories, np.ndarray, Any,
+                                                           int]]:
+    """Return the perception jobs ``(traj, images int64 [n, 2] rows (ego column, frame row),
+    params, seed)`` of a train split's files (in split order): ``n_images`` images evenly
+    spaced over every (frame, ego) image with the ego present (all when fewer); files without a
+    sampled image are left out."""
+    pairs = [np.argwhere(t.present) for t in trajs]  # [n, 2] (row, col), frame-major
+    total = sum(len(p) for p in pairs)
     if not total:
         return []
-    pick = np.unique(np.linspace(0, total - 1, min(total, n_windows)).round().astype(np.int64))
+    pick = np.unique(np.linspace(0, total - 1, min(total, n_images)).round().astype(np.int64))
     jobs = []
     offset = 0
-    for t, w in zip(trajs, wins, strict=True):
-        local = pick[(pick >= offset) & (pick < offset + len(w))] - offset
-        offset += len(w)
+    for t, p in zip(trajs, pairs, strict=True):
+        local = pick[(pick >= offset) & (pick < offset + len(p))] - offset
+        offset += len(p)
         if len(local):
-            jobs.append((t, w[local], params, int(seed)))
+            jobs.append((t, p[local][:, ::-1].astype(np.int64), params, int(seed)))
     return jobs
 
 
 def job_error_moments(job: tuple[RawTrajectories, np.ndarray, Any, int]) -> np.ndarray:
     """Return float64 [6] detection error moments (:func:`~t2fpv_bench.perception.noise.
-    error_moments`) of the distinct images of the job's windows' observed frames."""
+    error_moments`) of the job's images."""
     from t2fpv_bench.perception import perceive_images
 
-    traj, windows, params, seed = job
-    n_frames = len(traj.frames)
-    key = np.unique((windows[:, 0][:, None] * n_frames + windows[:, 1][:, None]
-                     + np.arange(OBS_LEN)[None, :]).ravel())
-    img = perceive_images(traj, key // n_frames, key % n_frames, params, seed)
+    traj, images, params, seed = job
+    img = perceive_images(traj, images[:, 0], images[:, 1], params, seed)
     true = img.det_ped >= 0
     row = img.pair_row[img.det_pair[true]]
     gt = traj.xy[row, img.det_ped[true]]
