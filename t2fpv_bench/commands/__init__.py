@@ -17,6 +17,16 @@ def add_folds_argument(p: argparse.ArgumentParser, default_help: str) -> None:
                    help=f"folds ({' '.join(FOLDS)}); default: {default_help}")
 
 
+def add_build_arguments(p: argparse.ArgumentParser, workers_help: str) -> None:
+    """The dataset build options shared by ``build`` and ``ablate``: ``--seed``, ``--workers``
+    and ``--tracking-windows``."""
+    p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help=f"{workers_help} (default 1)")
+    p.add_argument("--tracking-windows", type=int, default=None, metavar="N",
+                   help="sim: windows per fold/split on which the tracker is scored "
+                        "(default 200)")
+
+
 def add_output_arguments(p: argparse.ArgumentParser,
                          json_help: str = "print one JSON object") -> None:
     """The output options of every command that prints tables: ``--json`` (the whole result,

@@ -16,7 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 
-from t2fpv_bench.commands import add_folds_argument, add_output_arguments
+from t2fpv_bench.commands import (
+    add_build_arguments,
+    add_folds_argument,
+    add_output_arguments,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,11 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--raw", metavar="DIR", default=None,
                    help="raw data directory (default: $T2FPV_BENCH_RAW, else the fetched cache)")
     add_folds_argument(p, "all five")
-    p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="build worker processes (default 1)")
-    p.add_argument("--tracking-windows", type=int, default=None, metavar="N",
-                   help="sim: windows per fold/split on which the tracker is scored "
-                        "(default 200)")
+    add_build_arguments(p, "build worker processes")
     p.add_argument("--imputer", default="linear", help="imputer name (default linear)")
     p.add_argument("--predictor", default="cv", help="predictor name (default cv)")
     add_output_arguments(p)

@@ -6,6 +6,7 @@ import argparse
 import json
 import time
 
+from t2fpv_bench.commands import add_build_arguments
 from t2fpv_bench.dataset.format import LADDER
 
 
@@ -22,11 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "the one before: fov (bev + field of view: GT points where in view), "
                    "occlusion (+ occlusion by other bodies), detector (+ detector noise and "
                    "misses, identity known; sim then adds the tracker)")
-    p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--tracking-windows", type=int, default=None, metavar="N",
-                   help="sim: windows per fold/split on which the tracker is scored "
-                        "(default 200)")
+    add_build_arguments(p, "worker processes")
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
