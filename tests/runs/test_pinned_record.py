@@ -12,8 +12,10 @@ from t2fpv_bench.runs import RunConfig, run
 
 #: Recorded with the code of commit c3e724a (before the `runs` package existed).  The tiny
 #: dataset's arrays are unchanged since; its content hash moved (6f029363... -> 3c4c13f8...)
-#: when dataset format 2 made the hash cover every manifest field.
-TINY_HASH = "3c4c13f86eb85b17df0e2f0f0856d428277e10f05645f3667561556d33d37aaa"
+#: when dataset format 2 made the hash cover every manifest field, and again (-> 6d4b2e56...)
+#: with builder 3 (its version and the new ``kalman_noise`` perception parameter); every array
+#: of every split was checked equal to the previous build's.
+TINY_HASH = "6d4b2e56586e36c6fd222e5ef7298973f0d5bcdcb23d4d9185acf4cb4d864665"
 PINNED = {  # fold: (min_ade, min_fde, final history error over all points)
     "eth": (7.011703964905998, 13.062487745982779, 0.7824737187188189),
     "hotel": (8.87179729570455, 16.25055567258623, 1.0576447945639422),
