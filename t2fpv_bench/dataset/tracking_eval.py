@@ -29,7 +29,7 @@ _METRICS = ["num_objects", "num_matches", "num_switches", "num_false_positives",
 
 def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
                  groups: list[np.ndarray], min_pixels: int = MIN_PIXELS,
-                 max_dist: float = MAX_DIST) -> np.ndarray:
+                 max_dist: float = MAX_DIST, identity: bool = True) -> np.ndarray:
     """Return float64 [len(groups), 9] motmetrics counts (:data:`COUNT_FIELDS`), one row per
     group of windows (indices into ``windows``) from the perception output ``perc``.
 
@@ -37,6 +37,7 @@ def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
     own frames and its own object and hypothesis ids, so nothing carries over between windows
     and the counts equal the sums of the windows' own counts (IDF1's global assignment splits
     into independent per-window problems), at a fraction of the cost of one sequence each.
+    Without ``identity`` the IDF1 counts (``idtp``, ``idfp``, ``idfn``) are not computed (0).
     """
     import motmetrics as mm
 
@@ -44,6 +45,7 @@ def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
     if not any(len(g) for g in groups):
         return out
     mh = mm.metrics.create()
+    metrics = _METRICS if identity else _METRICS[:6]
     vis_window = np.asarray(perc.vis_window, dtype=np.int64)
     vis_ped = np.asarray(perc.vis_ped, dtype=np.int64)
     vis_ok = np.asarray(perc.vis_pixels) >= min_pixels
@@ -60,25 +62,38 @@ def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
         if not len(group):
             continue
         acc = mm.MOTAccumulator(auto_id=False)
-        for j, w in enumerate(group):  # 8 frames per window, ids namespaced by window
-            start = int(windows[w, 1])
+        # the windows of a group share frame k (one update per step, not per window): ids are
+        # namespaced by window and pairs of different windows can never match (NaN), so the
+        # per-frame assignment splits into the windows' own problems
+        g_win, g_ped, h_win, h_pos = [], [], [], []
+        for j, w in enumerate(group):
             v = v_order[v_first[w]:v_first[w + 1]]
-            v = v[vis_ped[v] != windows[w, 0]]
+            g_win.append(np.full(len(v), j))
+            g_ped.append(v)
             t = t_order[t_first[w]:t_first[w + 1]]
-            for k in range(OBS_LEN):
-                g = v[vis_ok[v, k]]
-                g = g[~np.isnan(traj.xy[start + k, vis_ped[g], 0])]  # visible only if present
-                h = t[~np.isnan(trk_xy[t, k]).any(axis=-1)]
-                d2 = mm.distances.norm2squared_matrix(traj.xy[start + k, vis_ped[g]],
-                                                      trk_xy[h, k], max_d2=max_dist**2)
-                acc.update((j * stride + vis_ped[g]).tolist(), (j * stride + trk_id[h]).tolist(),
-                           np.sqrt(d2), frameid=j * OBS_LEN + k)
-        res = mh.compute(acc, metrics=_METRICS, name="g").iloc[0]
+            h_win.append(np.full(len(t), j))
+            h_pos.append(t)
+        gj, gv = np.concatenate(g_win), np.concatenate(g_ped)
+        hj, ht = np.concatenate(h_win), np.concatenate(h_pos)
+        keep = vis_ped[gv] != windows[group[gj], 0]
+        gj, gv = gj[keep], gv[keep]
+        g_start = windows[group[gj], 1]
+        for k in range(OBS_LEN):
+            gxy = traj.xy[g_start + k, vis_ped[gv]]
+            go = vis_ok[gv, k] & ~np.isnan(gxy[:, 0])  # visible only if present
+            hxy = trk_xy[ht, k]
+            ho = ~np.isnan(hxy).any(axis=-1)
+            d2 = mm.distances.norm2squared_matrix(gxy[go], hxy[ho], max_d2=max_dist**2)
+            if d2.size:
+                d2[gj[go][:, None] != hj[ho][None, :]] = np.nan
+            acc.update((gj[go] * stride + vis_ped[gv[go]]).tolist(),
+                       (hj[ho] * stride + trk_id[ht[ho]]).tolist(), np.sqrt(d2), frameid=k)
+        res = mh.compute(acc, metrics=metrics, name="g").iloc[0]
         matched = float(res["num_matches"] + res["num_switches"])
         motp = float(res["motp"]) if matched else 0.0
         out[gi] = [res["num_objects"], res["num_matches"], res["num_switches"],
                    res["num_false_positives"], res["num_misses"], motp * matched,
-                   res["idtp"], res["idfp"], res["idfn"]]
+                   *((res["idtp"], res["idfp"], res["idfn"]) if identity else (0, 0, 0))]
     return out
 
 
@@ -119,13 +134,14 @@ def _score_filtered(perc: object, threshold: float) -> object:
 def amota_group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
                        groups: list[np.ndarray]) -> np.ndarray:
     """Return float64 [len(groups), len(TRACK_SCORE_GRID), 9] counts of each group with the
-    tracks of confidence >= each threshold, matched within the AMOTA gate (2 m)."""
+    tracks of confidence >= each threshold, matched within the AMOTA gate (2 m); the IDF1
+    counts (unused by AMOTA) are 0."""
     from t2fpv_bench.dataset.table2 import AMOTA_DIST, TRACK_SCORE_GRID
 
     out = np.zeros((len(groups), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
     for j, thr in enumerate(TRACK_SCORE_GRID):
         out[:, j] = group_counts(traj, windows, _score_filtered(perc, thr), groups,
-                                 max_dist=AMOTA_DIST)
+                                 max_dist=AMOTA_DIST, identity=False)
     return out
 
 
