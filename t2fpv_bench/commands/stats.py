@@ -26,8 +26,11 @@ def run(args: argparse.Namespace) -> int:
     stats = ds.stats
     if args.json:
         folds = {f: {s: stats.get(f, {}).get(s, {}) for s in SPLITS} for f in FOLDS}
-        print(json.dumps({"source": ds.source, "content_hash": ds.content_hash,
-                          "folds": folds}))
+        out = {"source": ds.source, "content_hash": ds.content_hash, "folds": folds}
+        kalman = ds.manifest.get("params", {}).get("kalman_noise")
+        if kalman:
+            out["kalman_noise"] = kalman
+        print(json.dumps(out))
         return 0
     if args.format != "text":
         print(card_table(stats, ds.source).render(args.format))

@@ -371,3 +371,13 @@ def test_fixed_kalman_noise_records_no_estimate_and_tracks_differently(tiny_raw,
     b = np.load(fixed / "eth" / "test.npz")
     assert a["obs"].shape != b["obs"].shape or not np.array_equal(a["obs"], b["obs"],
                                                                   equal_nan=True)
+
+
+def test_stats_shows_the_kalman_noise(sim_pair, capsys):
+    manifest = json.loads((sim_pair[0] / "manifest.json").read_text())
+    assert main(["stats", str(sim_pair[0]), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["kalman_noise"] == manifest["params"]["kalman_noise"]
+    assert main(["stats", str(sim_pair[0])]) == 0
+    text = capsys.readouterr().out
+    assert "Kalman noise estimated per fold from its train split: eth R sd" in text
