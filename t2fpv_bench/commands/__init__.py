@@ -17,6 +17,13 @@ def add_folds_argument(p: argparse.ArgumentParser, default_help: str) -> None:
                    help=f"folds ({' '.join(FOLDS)}); default: {default_help}")
 
 
+def add_raw_argument(p: argparse.ArgumentParser) -> None:
+    """``--raw DIR``: the raw ETH/UCY directory (default: ``$T2FPV_BENCH_RAW``, else the fetched
+    copy)."""
+    p.add_argument("--raw", metavar="DIR", default=None,
+                   help="raw ETH/UCY directory (default: $T2FPV_BENCH_RAW, else the fetched copy)")
+
+
 def add_build_arguments(p: argparse.ArgumentParser, workers_help: str) -> None:
     """The dataset build options shared by ``build`` and ``ablate``: ``--seed``, ``--workers``
     and ``--tracking-windows``."""

@@ -20,6 +20,7 @@ from t2fpv_bench.commands import (
     add_build_arguments,
     add_folds_argument,
     add_output_arguments,
+    add_raw_argument,
 )
 
 
@@ -33,8 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", metavar="DIR", required=True,
                    help="directory of the rung datasets and the results (created if needed)")
-    p.add_argument("--raw", metavar="DIR", default=None,
-                   help="raw data directory (default: $T2FPV_BENCH_RAW, else the fetched cache)")
+    add_raw_argument(p)
     add_folds_argument(p, "all five")
     add_build_arguments(p, "build worker processes")
     p.add_argument("--imputer", default="linear", help="imputer name (default linear)")

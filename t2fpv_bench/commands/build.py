@@ -6,7 +6,7 @@ import argparse
 import json
 import time
 
-from t2fpv_bench.commands import add_build_arguments
+from t2fpv_bench.commands import add_build_arguments, add_raw_argument
 from t2fpv_bench.dataset.format import LADDER
 
 
@@ -14,8 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Register ``build``."""
     p = sub.add_parser("build", help="build the frozen FPV dataset from the raw ETH/UCY files",
                        description="Build the frozen FPV dataset (all 5 folds x 3 splits).")
-    p.add_argument("--raw", metavar="DIR", default=None,
-                   help="raw data directory (default: $T2FPV_BENCH_RAW, else the fetched cache)")
+    add_raw_argument(p)
     p.add_argument("--out", metavar="DIR", required=True, help="dataset directory to create")
     p.add_argument("--source", choices=LADDER, default="sim",
                    help="perception source: sim (simulated FPV, default) or bev (top-down), "

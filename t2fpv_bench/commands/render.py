@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from t2fpv_bench.commands import add_raw_argument
 from t2fpv_bench.errors import BenchError
 
 
@@ -26,8 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--raw", metavar="DIR", default=None,
-                   help="raw ETH/UCY directory (default: $T2FPV_BENCH_RAW or the fetched copy)")
+    add_raw_argument(p)
     p.add_argument("--file", required=True, metavar="NAME",
                    help="raw split file: a name like students001.txt or a path relative to "
                         "the raw directory like univ/test/students001.txt")
