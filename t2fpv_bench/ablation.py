@@ -225,8 +225,8 @@ def ablate(raw_dir: str | os.PathLike[str], out: str | os.PathLike[str],
                                  tracking_windows)
         _say(progress, f"[{i}/{len(rungs)}] {rung}: {'reused' if reused else 'built'} "
              f"{ds.root} ({ds.content_hash[:12]}); scoring {imputer} + {predictor}")
-        datasets[rung] = {"path": str(ds.root), "content_hash": ds.content_hash,
-                          "reused": reused}
+        # relative to the results directory, which holds the rungs (no machine-specific path)
+        datasets[rung] = {"path": rung, "content_hash": ds.content_hash, "reused": reused}
         scores[rung], keys[rung], det_ade[rung] = {}, {}, {}
         for fold in folds:
             sd = ds.split(fold, "test")
@@ -251,13 +251,13 @@ def ablate(raw_dir: str | os.PathLike[str], out: str | os.PathLike[str],
             s["common_dets"] = int(mask.sum())
             s["common_det_min_ade"] = (float(det_ade[rung][fold][mask].mean()) if mask.any()
                                        else None)
-    result = _result(out, rungs, folds, seed, imputer, predictor, imp_info, pred_info,
+    result = _result(rungs, folds, seed, imputer, predictor, imp_info, pred_info,
                      datasets, scores)
     write_results(result, out)
     return result
 
 
-def _result(out: Path, rungs: tuple[str, ...], folds: list[str], seed: int, imputer: str,
+def _result(rungs: tuple[str, ...], folds: list[str], seed: int, imputer: str,
             predictor: str, imp_info: dict[str, Any], pred_info: dict[str, Any],
             datasets: dict[str, Any], scores: dict[str, dict[str, dict[str, Any]]]
             ) -> dict[str, Any]:
@@ -280,7 +280,6 @@ def _result(out: Path, rungs: tuple[str, ...], folds: list[str], seed: int, impu
             s["step"] = {k: (None if prev is None or s.get(k) is None or prev.get(k) is None
                              else float(s[k] - prev[k])) for k in STEPPED}
     return {
-        "out": str(out),
         "split": "test",
         "k": K,
         "seed": int(seed),

@@ -47,6 +47,7 @@ from t2fpv_bench.dataset.format import (
 from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
+from t2fpv_bench.dataset.plan import Content, SplitPlan, plan_splits
 from t2fpv_bench.dataset.pool import run_pool
 from t2fpv_bench.dataset.table2 import (
     AMOTA_DIST,
@@ -64,10 +65,10 @@ from t2fpv_bench.dataset.tracking_eval import (
     group_detection_records,
     summarize_counts,
 )
-from t2fpv_bench.dataset.windows import SEQ_LEN, ego_windows
+from t2fpv_bench.dataset.windows import SEQ_LEN
 from t2fpv_bench.errors import DatasetError
 from t2fpv_bench.jsonio import jsonable
-from t2fpv_bench.raw import FOLDS, SPLITS, RawTrajectories, read_split_file, split_files
+from t2fpv_bench.raw import FOLDS, RawTrajectories
 
 #: Perception sources: ``sim``, ``bev`` and the intermediate rungs of the ablation ladder
 #: (:mod:`.ladder`: ``fov``, ``occlusion``, ``detector``).
@@ -141,116 +142,12 @@ def _run_unit(unit: _Unit) -> list[_PartResult]:
     return out
 
 
-@dataclass
-class _Content:
-    """A distinct raw content: its table, its ego windows, which of them the build needs."""
-
-    traj: RawTrajectories
-    windows: np.ndarray  # every ego window, canonical order
-    needed: np.ndarray  # bool [len(windows)]
-    eval_sig: np.ndarray  # int64 [len(windows)]: bit i set = split plan i scores the tracker
-    fold_needed: dict[str, np.ndarray]  # per fold using the content: bool [len(windows)]
-
-
-@dataclass
-class _SplitPlan:
-    fold: str
-    split: str
-    names: list[str]  # raw file names, natural order
-    contents: list[str]  # sha256 per file
-    rows: list[np.ndarray]  # per file: selected rows of the content's windows
-    eval_windows: int  # how many of its scenes the tracker is scored on (sim)
-
-
 def _default_params(params: Any) -> Any:
     if params is not None:
         return params
     from t2fpv_bench.perception.params import PerceptionParams
 
     return PerceptionParams()
-
-
-def _select_windows(fold: str, split: str, names: list[str],
-                    files: list[_Content]) -> list[np.ndarray]:
-    """Return, per file of a split, the rows of its ego windows the split keeps (test: all;
-    train/val: the location-balanced subsample of whole windows), and mark them needed (by the
-    fold too)."""
-    w_loc: list[str] = []
-    w_agents, w_file, w_start = [], [], []
-    for i, (name, c) in enumerate(zip(names, files, strict=True)):
-        starts, n_ego = np.unique(c.windows[:, 1], return_counts=True)
-        w_loc += [balance.location_of(name)] * len(starts)
-        w_agents.append(n_ego)
-        w_file.append(np.full(len(starts), i))
-        w_start.append(starts)
-    file_of = np.concatenate(w_file)
-    start_of = np.concatenate(w_start)
-    if split == "test":
-        keep = np.arange(len(file_of))
-    else:
-        keep = balance.balanced_windows(np.array(w_loc), np.concatenate(w_agents))
-    rows = []
-    for i, c in enumerate(files):
-        sel = np.nonzero(np.isin(c.windows[:, 1], start_of[keep[file_of[keep] == i]]))[0]
-        c.needed[sel] = True
-        c.fold_needed.setdefault(fold, np.zeros(len(c.windows), bool))[sel] = True
-        rows.append(sel)
-    return rows
-
-
-def _mark_evaluated(rows: list[np.ndarray], files: list[_Content], eval_windows: int,
-                    plan_index: int) -> int:
-    """Mark the split's tracker-evaluation subsample: ``eval_windows`` scenes evenly spaced over
-    its canonical scene order (all when fewer); return how many."""
-    total = sum(len(r) for r in rows)
-    if not total or eval_windows <= 0:
-        return 0
-    pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(np.int64))
-    offset = 0
-    for c, r in zip(files, rows, strict=True):
-        local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
-        c.eval_sig[r[local]] |= np.int64(1) << plan_index
-        offset += len(r)
-    return len(pick)
-
-
-def _plan(raw_dir: Path, eval_windows: int
-          ) -> tuple[dict[str, _Content], list[_SplitPlan], dict[str, str], dict[str, str]]:
-    """Read every split file; distinct contents are keyed by the values sha256 (formatting of
-    the files does not matter) and the step time of the file's scene.  Returns the contents,
-    the split plans and the byte and values sha256 of every file."""
-    from t2fpv_bench.perception.identity import values_sha256
-    from t2fpv_bench.perception.params import STEP_SECONDS, step_seconds
-
-    contents: dict[str, _Content] = {}
-    plans: list[_SplitPlan] = []
-    raw_hashes: dict[str, str] = {}
-    raw_values: dict[str, str] = {}
-    for fold in FOLDS:
-        for split in SPLITS:
-            names: list[str] = []
-            shas: list[str] = []
-            for path in split_files(raw_dir, fold, split):
-                name = path.relative_to(raw_dir).as_posix()
-                traj = read_split_file(path, name)
-                values = values_sha256(traj)
-                # the step time is part of a content: the same values under an eth and a
-                # non-eth name are tracked with different time steps
-                dt = step_seconds(name)
-                key = values if dt == STEP_SECONDS else f"{values}@{dt:.6f}s"
-                if key not in contents:
-                    w = ego_windows(traj)
-                    contents[key] = _Content(
-                        traj, w, np.zeros(len(w), bool), np.zeros(len(w), np.int64), {})
-                names.append(name)
-                shas.append(key)
-                raw_hashes[name] = traj.sha256
-                raw_values[name] = values
-            rows = _select_windows(fold, split, names, [contents[sha] for sha in shas])
-            picked = _mark_evaluated(rows, [contents[sha] for sha in shas], eval_windows,
-                                     len(plans))
-            plans.append(_SplitPlan(fold, split, names, shas, rows, picked))
-    return contents, plans, raw_hashes, raw_values
 
 
 def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
@@ -266,7 +163,7 @@ def _eval_groups(sig: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
     return groups, sigs
 
 
-def _units(contents: dict[str, _Content], plans: list[_SplitPlan], source: str, params: Any,
+def _units(contents: dict[str, Content], plans: list[SplitPlan], source: str, params: Any,
            seed: int, noise: dict[str, Any]) -> list[_Unit]:
     """The work units of every content (chunks of its needed windows), each with the part of
     every fold that needs some of its windows."""
@@ -293,7 +190,7 @@ def _units(contents: dict[str, _Content], plans: list[_SplitPlan], source: str, 
     return units
 
 
-def _split_arrays(plan: _SplitPlan, contents: dict[str, _Content],
+def _split_arrays(plan: SplitPlan, contents: dict[str, Content],
                   scenes: dict[tuple[str, str], Scenes],
                   union_index: dict[tuple[str, str], np.ndarray]
                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -389,7 +286,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         print(f"t2fpv-bench: removed {stale}, the unfinished output of a build that was killed",
               file=sys.stderr)
     params = _default_params(params)
-    contents, plans, raw_hashes, raw_values = _plan(raw_dir, int(tracking_windows))
+    contents, plans, raw_hashes, raw_values = plan_splits(raw_dir, int(tracking_windows))
     workers = max(1, int(workers))
     noise: dict[str, Any] = {}
     kalman: dict[str, Any] = {}
