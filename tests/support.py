@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from pathlib import Path
 from typing import Any, ClassVar
@@ -376,3 +377,12 @@ def slow_unit(unit: Any) -> Any:
         fh.write(f"{os.getpid()}\n")
     time.sleep(float(os.environ.get("T2FPV_TEST_SLEEP", "60")))
     raise RuntimeError("slow_unit is not meant to finish")
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a child that a test interrupts: SIGINT back to its default.
+
+    A shell without job control starts background commands (``cmd &``, ``nohup``) with SIGINT
+    ignored, and children inherit that, so Python would never raise KeyboardInterrupt there.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

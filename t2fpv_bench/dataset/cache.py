@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 #: Typical wall time of a full default build on 2 cores, for the user notice.
-TYPICAL_BUILD = "a few minutes with --workers 2 (249 s measured on 2 cores)"
+TYPICAL_BUILD = "a few minutes with --workers 2 (273 s measured on 2 cores)"
 
 
 def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> str:

@@ -96,9 +96,12 @@ class PerceptionParams:
             trained on; a few % of the distance: +10 % at 1 m, -4 % at 15 m with 0.05).
         depth_center: The depth (m) estimates are pulled toward (the typical training depth).
         depth_pair_sigma: Standard deviation of the log depth error an ego keeps for one
-            pedestrian (pose, clothing and build mislead the size cue consistently).
+            pedestrian (posture, head wear and clothing mislead the size cue consistently;
+            0.05: the build itself is the per-pedestrian body height, a separate 5.3 %).
         depth_jitter_rel: Standard deviation of the per-frame log depth error (the box
-            height varies from frame to frame with the walking pose).
+            height varies from frame to frame with the walking pose: the head rises and falls
+            by about 5 cm over a stride, 3 % of the height; 0.04 with the detector's own
+            frame-to-frame variation).
         box_px_sigma: Pixel noise of the box height (its per-frame relative effect is
             ``box_px_sigma / h``, large for small boxes).
         bearing_px_sigma: Pixel noise of the box centre column (the bearing of a 2D box is
@@ -173,8 +176,8 @@ class PerceptionParams:
     amodal_completion: float = 0.85
     depth_shrink: float = 0.05
     depth_center: float = 7.0
-    depth_pair_sigma: float = 0.10
-    depth_jitter_rel: float = 0.07
+    depth_pair_sigma: float = 0.05
+    depth_jitter_rel: float = 0.04
     box_px_sigma: float = 2.0
     bearing_px_sigma: float = 2.0
     heading_sigma: float = 0.3

@@ -17,6 +17,7 @@ import pytest
 
 from t2fpv_bench import cli
 from t2fpv_bench.runs import RunConfig, run
+from tests import support
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = "tests.support:TinyPredictor"
@@ -135,7 +136,8 @@ def test_ctrl_c_stops_the_pool_promptly(tiny_ds, tmp_path):
         [sys.executable, "-m", "t2fpv_bench", "grid", "--imputers", "linear", "--predictors",
          "tests.support:SlowPredictor", "--cofe", "off", "--seeds", "1,2", "--profile",
          "smoke", "--folds", "eth", "--dataset", str(tiny_ds), "--out", str(tmp_path / "g"),
-         "--jobs", "2", "--no-progress"], env=env, stderr=subprocess.PIPE, text=True)
+         "--jobs", "2", "--no-progress"], env=env, stderr=subprocess.PIPE, text=True,
+        preexec_fn=support.default_sigint)
     deadline = time.monotonic() + 120
     while not (calls.exists() and calls.read_text()) and time.monotonic() < deadline:
         assert proc.poll() is None, proc.stderr.read()

@@ -84,7 +84,7 @@ def test_same_bytes_for_any_worker_count(sim_pair):
     ds = Dataset.open(a)
     assert ds.source == "sim" and len(ds.content_hash) == 64
     m = ds.manifest
-    assert m["format_version"] == 2 and m["seed"] == 0 and m["builder_version"] == 3
+    assert m["format_version"] == 2 and m["seed"] == 0 and m["builder_version"] == 4
     assert set(m["raw_values"]) == set(m["raw_files"])
     assert "perception" in m["params"] and m["params"]["assembly"]["min_pixels"] == 100
     assert len(m["raw_files"]) == 45

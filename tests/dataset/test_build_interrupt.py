@@ -15,6 +15,7 @@ import pytest
 from t2fpv_bench.dataset import partial as build_mod
 from t2fpv_bench.dataset.build import build_dataset
 from t2fpv_bench.dataset.partial import clean_stale_partials
+from tests import support
 from tests.dataset.test_build import make_raw
 
 REPO = Path(__file__).resolve().parents[2]
@@ -66,7 +67,7 @@ def test_ctrl_c_stops_the_pool_at_once(tiny_raw, tmp_path, group) -> None:
     proc = subprocess.Popen([sys.executable, "-c", _SLOW_BUILD, str(tiny_raw), str(out)],
                             cwd=REPO, env=_env(T2FPV_TEST_PIDS=str(pids)), text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=support.default_sigint)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (

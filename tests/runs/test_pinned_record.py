@@ -13,9 +13,10 @@ from t2fpv_bench.runs import RunConfig, run
 #: Recorded with the code of commit c3e724a (before the `runs` package existed).  The tiny
 #: dataset's arrays are unchanged since; its content hash moved (6f029363... -> 3c4c13f8...)
 #: when dataset format 2 made the hash cover every manifest field, and again (-> 6d4b2e56...)
-#: with builder 3 (its version and the new ``kalman_noise`` perception parameter); every array
-#: of every split was checked equal to the previous build's.
-TINY_HASH = "6d4b2e56586e36c6fd222e5ef7298973f0d5bcdcb23d4d9185acf4cb4d864665"
+#: with builder 3 (its version and the new ``kalman_noise`` perception parameter), and again
+#: (-> 2dab5f15...) with builder 4 (its version and the new depth-noise defaults in the recorded
+#: parameters); the pinned numbers below were unchanged by both.
+TINY_HASH = "2dab5f156c7aeeeba413638a7659643bdfd236fe42b2e389bc422a6dc0fa7979"
 PINNED = {  # fold: (min_ade, min_fde, final history error over all points)
     "eth": (7.011703964905998, 13.062487745982779, 0.7824737187188189),
     "hotel": (8.87179729570455, 16.25055567258623, 1.0576447945639422),
