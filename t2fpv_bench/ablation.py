@@ -55,22 +55,6 @@ def _say(progress: bool, text: str) -> None:
         print(f"ablate: {text}", file=sys.stderr, flush=True)
 
 
-def raw_values(raw_dir: str | os.PathLike[str]) -> dict[str, str]:
-    """The values sha256 of every raw split file (relative name -> hash), as a build records
-    them in its manifest's ``raw_values``."""
-    from t2fpv_bench.perception.identity import values_sha256
-    from t2fpv_bench.raw import SPLITS, read_split_file, split_files
-
-    raw_dir = Path(raw_dir)
-    out = {}
-    for fold in FOLDS:
-        for split in SPLITS:
-            for path in split_files(raw_dir, fold, split):
-                name = path.relative_to(raw_dir).as_posix()
-                out[name] = values_sha256(read_split_file(path, name))
-    return dict(sorted(out.items()))
-
-
 def _reusable(ds: Any, rung: str, seed: int, values: dict[str, str],
               tracking_windows: int) -> str | None:
     """Why the dataset ``ds`` is not the rung's build with ``seed`` (and ``tracking_windows``)
@@ -105,9 +89,11 @@ def ensure_rung(raw_dir: str | os.PathLike[str], out: str | os.PathLike[str], ru
     and parameters (else :class:`~t2fpv_bench.errors.DatasetError`: nothing is replaced);
     otherwise it is built (default perception parameters; ``tracking_windows`` as
     :func:`~t2fpv_bench.dataset.build.build_dataset`'s, ``sim`` only).  ``values``: the raw
-    data's :func:`raw_values` (read from ``raw_dir`` when None)."""
+    data's :func:`~t2fpv_bench.perception.identity.raw_values` (read from ``raw_dir`` when
+    None)."""
     from t2fpv_bench.dataset import Dataset
     from t2fpv_bench.dataset.build import build_dataset
+    from t2fpv_bench.perception.identity import raw_values
 
     path = Path(out) / rung
     values = raw_values(raw_dir) if values is None else values
@@ -198,6 +184,7 @@ def ablate(raw_dir: str | os.PathLike[str], out: str | os.PathLike[str],
     ``tracking_windows``: windows per fold/split on which the ``sim`` build scores its tracker.
     """
     from t2fpv_bench.atomic import check_writable_dir
+    from t2fpv_bench.perception.identity import raw_values
 
     folds = list(dict.fromkeys(folds)) if folds else list(FOLDS)
     bad = [f for f in folds if f not in FOLDS]

@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
                   "matched pedestrian's own detections")
         kal = ds.manifest.get("params", {}).get("kalman_noise")
         if kal:
+            from t2fpv_bench.dataset.kalman_fit import describe_noise
+
             print("tracker Kalman noise estimated per fold from its train split: " + "; ".join(
-                f"{fold} R sd {f['measurement_cov'][0][0] ** 0.5:.2f}/"
-                f"{f['measurement_cov'][1][1] ** 0.5:.2f} m, accel var {f['accel_var']:.3f}"
-                for fold, f in kal["folds"].items()))
+                f"{fold} {describe_noise(f)}" for fold, f in kal["folds"].items()))
     print(card_table(stats, ds.source).text())
     return 0

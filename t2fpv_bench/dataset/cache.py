@@ -22,16 +22,10 @@ def default_dataset_key(raw_dir: Path, source: str = "sim", seed: int = 0) -> st
     """Cache key of the default dataset built from ``raw_dir``."""
     from t2fpv_bench.dataset.build import build_params
     from t2fpv_bench.dataset.format import BUILDER_VERSION
-    from t2fpv_bench.perception.identity import values_sha256
+    from t2fpv_bench.perception.identity import raw_values
     from t2fpv_bench.perception.params import PerceptionParams
-    from t2fpv_bench.raw import FOLDS, SPLITS, read_split_file, split_files
 
-    raw_hashes = {}
-    for fold in FOLDS:
-        for split in SPLITS:
-            for path in split_files(raw_dir, fold, split):
-                raw_hashes[f"{fold}/{split}/{path.name}"] = values_sha256(read_split_file(path))
-    blob = json.dumps({"raw_values": raw_hashes, "source": source, "seed": seed,
+    blob = json.dumps({"raw_values": raw_values(raw_dir), "source": source, "seed": seed,
                        "builder_version": BUILDER_VERSION,
                        "params": build_params(source, PerceptionParams())}, sort_keys=True)
     return f"{source}-{hashlib.sha256(blob.encode()).hexdigest()[:16]}"

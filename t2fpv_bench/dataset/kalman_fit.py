@@ -36,19 +36,12 @@ def noise_jobs(trajs: list[RawTrajectories], params: Any, seed: int,
     params, seed)`` of a train split's files (in split order): ``n_images`` images evenly
     spaced over every (frame, ego) image with the ego present (all when fewer); files without a
     sampled image are left out."""
+    from t2fpv_bench.dataset.plan import evenly_spaced
+
     pairs = [np.argwhere(t.present) for t in trajs]  # [n, 2] (row, col), frame-major
-    total = sum(len(p) for p in pairs)
-    if not total:
-        return []
-    pick = np.unique(np.linspace(0, total - 1, min(total, n_images)).round().astype(np.int64))
-    jobs = []
-    offset = 0
-    for t, p in zip(trajs, pairs, strict=True):
-        local = pick[(pick >= offset) & (pick < offset + len(p))] - offset
-        offset += len(p)
-        if len(local):
-            jobs.append((t, p[local][:, ::-1].astype(np.int64), params, int(seed)))
-    return jobs
+    picks = evenly_spaced([len(p) for p in pairs], n_images)
+    return [(t, p[local][:, ::-1].astype(np.int64), params, int(seed))
+            for t, p, local in zip(trajs, pairs, picks, strict=True) if len(local)]
 
 
 def job_error_moments(job: tuple[RawTrajectories, np.ndarray, Any, int]) -> np.ndarray:
@@ -81,6 +74,14 @@ def fit_noise(errors: list[np.ndarray], trajs: list[RawTrajectories]
               "acceleration_samples": int(acc[0]),
               "measurement_mean": [float(err[1] / err[0]), float(err[2] / err[0])]}
     return noise, record
+
+
+def describe_noise(record: dict[str, Any]) -> str:
+    """One line of a noise record (:func:`fit_noise`): the standard deviations of ``R`` along
+    world x / y and the acceleration variance."""
+    cov = record["measurement_cov"]
+    return (f"R sd {cov[0][0] ** 0.5:.2f}/{cov[1][1] ** 0.5:.2f} m, accel var "
+            f"{record['accel_var']:.3f} m^2/s^4")
 
 
 def read_fold_noise(raw_dir: Any, fold: str, params: Any, seed: int, workers: int = 1

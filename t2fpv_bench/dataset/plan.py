@@ -67,20 +67,26 @@ def _select_windows(fold: str, split: str, names: list[str],
     return rows
 
 
+def evenly_spaced(lengths: list[int], n: int) -> list[np.ndarray]:
+    """``n`` items evenly spaced over the concatenation of parts of ``lengths`` (all when
+    fewer; none when ``n`` <= 0), as int64 indices local to each part (one array per part)."""
+    total = int(sum(lengths))
+    if not total or n <= 0:
+        return [np.zeros(0, np.int64) for _ in lengths]
+    pick = np.unique(np.linspace(0, total - 1, min(total, n)).round().astype(np.int64))
+    bounds = np.cumsum([0, *lengths])
+    return [pick[(pick >= lo) & (pick < hi)] - lo
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
 def _mark_evaluated(rows: list[np.ndarray], files: list[Content], eval_windows: int,
                     plan_index: int) -> int:
     """Mark the split's tracker-evaluation subsample: ``eval_windows`` scenes evenly spaced over
     its canonical scene order (all when fewer); return how many."""
-    total = sum(len(r) for r in rows)
-    if not total or eval_windows <= 0:
-        return 0
-    pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(np.int64))
-    offset = 0
-    for c, r in zip(files, rows, strict=True):
-        local = pick[(pick >= offset) & (pick < offset + len(r))] - offset
+    picks = evenly_spaced([len(r) for r in rows], eval_windows)
+    for c, r, local in zip(files, rows, picks, strict=True):
         c.eval_sig[r[local]] |= np.int64(1) << plan_index
-        offset += len(r)
-    return len(pick)
+    return int(sum(len(p) for p in picks))
 
 
 def plan_splits(raw_dir: Path, eval_windows: int

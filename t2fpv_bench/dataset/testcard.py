@@ -20,6 +20,7 @@ from t2fpv_bench.dataset.assemble import Scenes, assemble_bev, assemble_sim, con
 from t2fpv_bench.dataset.card import split_card
 from t2fpv_bench.dataset.diagnostics import split_diagnostics
 from t2fpv_bench.dataset.format import LADDER
+from t2fpv_bench.dataset.kalman_fit import describe_noise
 from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.table2 import TRACK_SCORE_GRID, amota_amotp, summarize_detections
 from t2fpv_bench.dataset.tracking_eval import (
@@ -96,18 +97,15 @@ def table2_stats(trajs: list[RawTrajectories], params: Any, seed: int = 0,
     """AP_2D, AP_BEV, AMOTA, AMOTP, MOTA, MOTP of a test split on the evenly spaced window
     subsample the builder scores (``eval_windows`` of its scenes in canonical order), tracked
     with the Kalman ``noise``."""
+    from t2fpv_bench.dataset.plan import evenly_spaced
     from t2fpv_bench.perception import perceive_windows
 
     wins = [ego_windows(t) for t in trajs]
-    total = sum(len(w) for w in wins)
-    pick = np.unique(np.linspace(0, total - 1, min(total, eval_windows)).round().astype(int))
+    picks = evenly_spaced([len(w) for w in wins], eval_windows)
     counts = np.zeros(len(COUNT_FIELDS))
     amota = np.zeros((len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
     records = []
-    offset = 0
-    for t, w in zip(trajs, wins, strict=True):
-        local = pick[(pick >= offset) & (pick < offset + len(w))] - offset
-        offset += len(w)
+    for t, w, local in zip(trajs, wins, picks, strict=True):
         if not len(local):
             continue
         sel = w[local]
@@ -175,10 +173,8 @@ def format_cards(cards: dict[str, dict[str, Any]]) -> str:
             f"{_fmt(c['loc_error_observed'])} loc_miss {_fmt(c['loc_error_missing'])}")
         if c.get("kalman_noise"):
             k = c["kalman_noise"]
-            lines.append(f"       Kalman noise (train split): R sd "
-                         f"{k['measurement_cov'][0][0] ** 0.5:.2f}/"
-                         f"{k['measurement_cov'][1][1] ** 0.5:.2f} m, accel var "
-                         f"{k['accel_var']:.3f} m^2/s^4 ({k['detections']} detections)")
+            lines.append(f"       Kalman noise (train split): {describe_noise(k)} "
+                         f"({k['detections']} detections)")
         lines.append("       radial/lateral by distance: " + "  ".join(
             f"[{b['lo']:g}-{_hi(b['hi'])} m n={b['points']} "
             f"r={_fmt(b['radial_signed'])} ({_fmt(b['radial_rel'], 3)}) "

@@ -11,6 +11,8 @@ the same dataset.
 from __future__ import annotations
 
 import hashlib
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -35,3 +37,18 @@ def values_sha256(traj: RawTrajectories) -> str:
                 np.asarray(xy, "<f8")):
         h.update(np.ascontiguousarray(arr).tobytes())
     return h.hexdigest()
+
+
+def raw_values(raw_dir: str | os.PathLike[str]) -> dict[str, str]:
+    """The :func:`values_sha256` of every split file of a raw tree, by its name relative to
+    ``raw_dir`` (``fold/split/file.txt``), sorted: what a build records as ``raw_values``."""
+    from t2fpv_bench.raw import FOLDS, SPLITS, read_split_file, split_files
+
+    raw_dir = Path(raw_dir)
+    out = {}
+    for fold in FOLDS:
+        for split in SPLITS:
+            for path in split_files(raw_dir, fold, split):
+                name = path.relative_to(raw_dir).as_posix()
+                out[name] = values_sha256(read_split_file(path, name))
+    return dict(sorted(out.items()))

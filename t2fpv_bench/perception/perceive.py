@@ -8,7 +8,7 @@ however many windows share it); :func:`track_detections` runs the tracker per wi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -99,25 +99,14 @@ class WindowDetections:
 
 
 @dataclass(frozen=True, eq=False)
-class WindowPerception:
-    """Perception of every window (see :func:`perceive_windows`): the fields of
+class WindowPerception(WindowDetections):
+    """Perception of every window (see :func:`perceive_windows`): the detections of
     :class:`WindowDetections` and the tracker's confirmed tracks ``trk_*``."""
 
-    ego_heading: np.ndarray  # float64 [W, 8]
-    vis_window: np.ndarray  # int64 [V]
-    vis_ped: np.ndarray  # int64 [V]
-    vis_pixels: np.ndarray  # int32 [V, 8]
-    vis_in_image: np.ndarray  # float64 [V, 8] un-occluded silhouette area in the image (px)
     trk_window: np.ndarray  # int64 [M]
     trk_id: np.ndarray  # int64 [M]
     trk_xy: np.ndarray  # float64 [M, 8, 2]
     trk_heading: np.ndarray  # float64 [M, 8]
-    det_window: np.ndarray  # int64 [D]
-    det_step: np.ndarray  # int64 [D]
-    det_xy: np.ndarray  # float64 [D, 2]
-    det_ped: np.ndarray  # int64 [D]
-    det_heading: np.ndarray  # float64 [D]
-    det_score: np.ndarray  # float64 [D]
     trk_score: np.ndarray  # float64 [M] track confidence (mean score of its detections)
     trk_det: np.ndarray  # int64 [M, 8] the detection (index into det_*) of each track point, -1
 
@@ -319,21 +308,11 @@ def track_detections(dets: WindowDetections, traj: RawTrajectories, params: Perc
                         dets.num_windows, step_seconds(traj.name), params, OBS_LEN,
                         det_score=dets.det_score, noise=noise)
     return WindowPerception(
-        ego_heading=dets.ego_heading,
-        vis_window=dets.vis_window,
-        vis_ped=dets.vis_ped,
-        vis_pixels=dets.vis_pixels,
-        vis_in_image=dets.vis_in_image,
+        **{f.name: getattr(dets, f.name) for f in fields(WindowDetections)},
         trk_window=trk.window,
         trk_id=trk.track_id,
         trk_xy=trk.xy,
         trk_heading=trk.heading,
-        det_window=dets.det_window,
-        det_step=dets.det_step,
-        det_xy=dets.det_xy,
-        det_ped=dets.det_ped,
-        det_heading=dets.det_heading,
-        det_score=dets.det_score,
         trk_score=trk.score,
         trk_det=trk.det_index,
     )
