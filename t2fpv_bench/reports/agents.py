@@ -4,6 +4,12 @@ bootstrap of a difference between two methods over the same test agents.
 The predictions file is read with ``allow_pickle=False`` (:func:`t2fpv_bench.predictions.
 read_predictions`), checked against the sha256 the record holds, matched to the dataset's test
 split by stable agent id, and scored with the harness's own minimum over K.
+
+Rows of a test split are not independent: the rows of one scene share its ego and window,
+windows start every frame step and overlap by 95 %, and one pedestrian appears in many windows
+and in many egos' views.  The bootstrap therefore resamples *clusters* of rows, by default
+blocks of consecutive time (:data:`CLUSTERS`; docs/evaluation.md, "Intervals", has the measured
+widths of each choice).
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from t2fpv_bench.constants import SEQ_LEN
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.metrics import min_ade_fde
 from t2fpv_bench.raw import sha256_file
@@ -23,27 +30,79 @@ MISS_DISTANCE = 2.0
 #: Bootstrap resamples and the seed of their generator.
 BOOTSTRAP_SAMPLES = 1000
 BOOTSTRAP_SEED = 0
+#: Coverage of the bootstrap intervals the harness prints.
+LEVEL = 0.95
+#: Resampling units: ``block`` (rows whose window starts in the same 8 s of one raw file),
+#: ``pedestrian`` (rows of one agent identity of one raw file), ``scene`` (rows of one scene).
+CLUSTERS = ("block", "pedestrian", "scene")
+#: The unit the harness's intervals resample.
+DEFAULT_CLUSTER = "block"
+#: Length of a time block in frame steps: one window (8 observed + 12 predicted, 8 s).
+BLOCK_STEPS = SEQ_LEN
 
 
 @dataclass(frozen=True)
 class AgentErrors:
     """Per-agent minADE / minFDE [A] of one fold's test split, in the split's row order, with
-    the scene of every row [A]."""
+    the cluster of every row [A] for each unit of :data:`CLUSTERS` (dense ids from 0)."""
 
     fold: str
     ade: np.ndarray
     fde: np.ndarray
     scene: np.ndarray
+    block: np.ndarray
+    pedestrian: np.ndarray
 
     def miss_rate(self, distance: float = MISS_DISTANCE) -> float | None:
         """Share of agents whose minFDE exceeds ``distance`` metres."""
         return float((self.fde > distance).mean()) if self.fde.size else None
+
+    def clusters(self, unit: str = DEFAULT_CLUSTER) -> np.ndarray:
+        """The cluster id of every row [A] for ``unit`` (one of :data:`CLUSTERS`)."""
+        if unit not in CLUSTERS:
+            raise ValueError(f"unknown resampling unit {unit!r}: expected one of "
+                             f"{', '.join(CLUSTERS)}")
+        return getattr(self, unit)
 
 
 def scene_of_rows(scene_start: np.ndarray) -> np.ndarray:
     """The scene index of every row [A] from ``scene_start`` [S+1]."""
     start = np.asarray(scene_start, dtype=np.int64)
     return np.repeat(np.arange(len(start) - 1), np.diff(start))
+
+
+def _dense(*columns: np.ndarray) -> np.ndarray:
+    """Dense ids (0, 1, ... in sorted order of the tuples) of the rows' ``columns`` tuples."""
+    if not columns[0].size:
+        return np.zeros(0, dtype=np.int64)
+    _, inv = np.unique(np.stack([np.asarray(c, dtype=np.int64) for c in columns], axis=1),
+                       axis=0, return_inverse=True)
+    return inv.reshape(-1).astype(np.int64)
+
+
+def time_blocks(file_index: np.ndarray, window_start: np.ndarray,
+                steps: int = BLOCK_STEPS) -> np.ndarray:
+    """Dense block id of every row [A]: rows of one raw file whose windows start within the same
+    ``steps`` frame steps (counted from the file's first window start).  A file's frame step is
+    the smallest gap between its window starts (windows start at every frame step)."""
+    file_index = np.asarray(file_index, dtype=np.int64)
+    window_start = np.asarray(window_start, dtype=np.int64)
+    block = np.zeros_like(window_start)
+    for f in np.unique(file_index):
+        sel = file_index == f
+        starts = np.unique(window_start[sel])
+        gaps = np.diff(starts)
+        step = int(gaps.min()) if gaps.size else 1
+        block[sel] = (window_start[sel] - starts[0]) // (steps * step)
+    return _dense(file_index, block)
+
+
+def row_clusters(split: Any) -> dict[str, np.ndarray]:
+    """The cluster ids [A] of a split's rows for every unit of :data:`CLUSTERS`."""
+    a = split.arrays
+    return {"scene": scene_of_rows(a["scene_start"]),
+            "block": time_blocks(a["file_index"], a["window_start"]),
+            "pedestrian": _dense(a["file_index"], a["agent_id"])}
 
 
 def load_predictions(run_dir: Path, fold_record: dict[str, Any], split: Any) -> tuple[
@@ -67,7 +126,8 @@ def load_predictions(run_dir: Path, fold_record: dict[str, Any], split: Any) -> 
 
 
 def fold_errors(run_dir: Path, fold_record: dict[str, Any], split: Any) -> AgentErrors:
-    """Per-agent errors of one fold of a run (``fold_record``: the record's fold dict)."""
+    """Per-agent errors of one fold of a run (``fold_record``: the record's fold dict), in the
+    split's row order whatever the order of the predictions file."""
     pred, rows = load_predictions(run_dir, fold_record, split)
     gt = np.asarray(split.arrays["gt_fut"])
     ade_p, fde_p = min_ade_fde(pred, gt[rows])
@@ -75,42 +135,65 @@ def fold_errors(run_dir: Path, fold_record: dict[str, Any], split: Any) -> Agent
     fde = np.empty(gt.shape[0])
     ade[rows] = ade_p
     fde[rows] = fde_p
-    return AgentErrors(fold_record["fold"], ade, fde, scene_of_rows(split.arrays["scene_start"]))
+    return AgentErrors(fold_record["fold"], ade, fde, **row_clusters(split))
 
 
 def bootstrap_mean(diffs: dict[str, tuple[np.ndarray, np.ndarray]],
                    samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
+                   level: float = LEVEL, unit: str = DEFAULT_CLUSTER,
                    chunk: int = 50) -> dict[str, Any]:
-    """Mean of paired per-agent differences with a 95 % percentile bootstrap interval.
+    """Mean of paired per-agent differences with a percentile bootstrap interval of coverage
+    ``level``.
 
-    ``diffs`` maps a fold to ``(d [A], scene [A])``.  Scenes are the resampling unit (rows of
-    one scene share the ego and the window, so they are not independent): each resample draws
-    every fold's scenes with replacement and takes the mean over the drawn rows.  The
-    average's interval resamples every fold independently and takes the plain mean of the
-    fold means (the fold average of Table III).  Returns ``{"folds": {fold: {mean, lo, hi,
-    agents, scenes}}, "average": {mean, lo, hi} | None}``.
+    ``diffs`` maps a fold to ``(d, cluster [A])``: ``d`` is [A] (one pair of runs) or [S, A]
+    (one row per paired training seed), ``cluster`` the resampling cluster of every row
+    (``unit`` names it in the output).  Each resample draws the fold's clusters with
+    replacement and, when there are several seeds, the seeds with replacement too (so the
+    interval carries the spread over training seeds as well as over test agents), and takes the
+    mean over the drawn rows and seeds.  The average's interval resamples every fold
+    independently and takes the plain mean of the fold means (the fold average of Table III).
+    Returns ``{"folds": {fold: {mean, lo, hi, agents, clusters, seeds}}, "average": {mean, lo,
+    hi} | None, "samples", "level", "unit"}``.
     """
+    if not 0 < level < 1:
+        raise ValueError(f"interval level {level} must lie in (0, 1)")
     rng = np.random.default_rng(seed)
+    tail = 100 * (1 - level) / 2
     boots: dict[str, np.ndarray] = {}
-    out: dict[str, Any] = {"folds": {}, "average": None, "samples": samples}
-    for fold, (d, scene) in diffs.items():
-        d = np.asarray(d, dtype=np.float64)
-        scene = np.asarray(scene, dtype=np.int64)
-        n_scenes = int(scene.max()) + 1 if scene.size else 0
-        sums = np.bincount(scene, weights=d, minlength=n_scenes)
-        counts = np.bincount(scene, minlength=n_scenes).astype(np.float64)
+    out: dict[str, Any] = {"folds": {}, "average": None, "samples": samples, "level": level,
+                           "unit": unit}
+    for fold, (d, cluster) in diffs.items():
+        d = np.atleast_2d(np.asarray(d, dtype=np.float64))
+        cluster = np.asarray(cluster, dtype=np.int64)
+        n_seeds, n_rows = d.shape
+        if cluster.shape != (n_rows,):
+            raise ValueError(f"fold {fold}: {n_rows} differences but {cluster.size} clusters")
+        n_cl = int(cluster.max()) + 1 if cluster.size else 0
+        sums = np.stack([np.bincount(cluster, weights=row, minlength=n_cl) for row in d])
+        counts = np.bincount(cluster, minlength=n_cl).astype(np.float64)
         b = np.empty(samples)
         for lo in range(0, samples, chunk):
             hi = min(lo + chunk, samples)
-            idx = rng.integers(0, n_scenes, size=(hi - lo, n_scenes))
-            b[lo:hi] = sums[idx].sum(axis=1) / counts[idx].sum(axis=1)
+            idx = rng.integers(0, n_cl, size=(hi - lo, n_cl))
+            if n_seeds > 1:
+                pick = rng.integers(0, n_seeds, size=(hi - lo, n_seeds))
+                per_cluster = sums[pick].sum(axis=1)  # [n, C]: summed over the drawn seeds
+            else:
+                per_cluster = np.broadcast_to(sums[0], (hi - lo, n_cl))
+            b[lo:hi] = np.take_along_axis(per_cluster, idx, axis=1).sum(axis=1) / (
+                n_seeds * counts[idx].sum(axis=1))
         boots[fold] = b
-        ci = np.percentile(b, [2.5, 97.5])
+        ci = np.percentile(b, [tail, 100 - tail])
         out["folds"][fold] = {"mean": float(d.mean()), "lo": float(ci[0]), "hi": float(ci[1]),
-                              "agents": int(d.size), "scenes": n_scenes}
+                              "agents": int(n_rows), "clusters": n_cl, "seeds": int(n_seeds)}
     if len(boots) > 1:
         avg = np.mean(np.stack(list(boots.values())), axis=0)
-        ci = np.percentile(avg, [2.5, 97.5])
+        ci = np.percentile(avg, [tail, 100 - tail])
         out["average"] = {"mean": float(np.mean([v["mean"] for v in out["folds"].values()])),
                           "lo": float(ci[0]), "hi": float(ci[1])}
     return out
+
+
+def level_label(level: float = LEVEL) -> str:
+    """``level`` as the tables print it, e.g. ``95 %``."""
+    return f"{100 * level:g} %"

@@ -25,6 +25,7 @@ from t2fpv_bench import __version__
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import figures
+from t2fpv_bench.reports.agents import DEFAULT_CLUSTER
 from t2fpv_bench.reports.html import HtmlTable, render, write_page
 from t2fpv_bench.reports.methods import (
     Method,
@@ -139,8 +140,11 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
 
 
 def build_report(paths: list[str | Path], dataset: Any = None,
-                 scenes: list[str] | None = None, title: str | None = None) -> dict[str, Any]:
-    """Everything the report shows, as template context (tables, SVG figures, notes)."""
+                 scenes: list[str] | None = None, title: str | None = None,
+                 unit: str = DEFAULT_CLUSTER) -> dict[str, Any]:
+    """Everything the report shows, as template context (tables, SVG figures, notes);
+    ``unit`` is what the CoFE intervals resample (one of
+    :data:`~t2fpv_bench.reports.agents.CLUSTERS`)."""
     runs = collect_runs(paths)
     methods = group_methods(runs)
     run_hash = runs[0].record["dataset"]["content_hash"]
@@ -149,7 +153,7 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                           f"is {dataset.content_hash[:12]}")
     agents = AgentCache(dataset) if dataset is not None else None
     miss = miss_rates(methods, agents) if agents is not None else {}
-    cofe_t, cofe_data = cofe_effect(cofe_pairs(methods), agents)
+    cofe_t, cofe_data = cofe_effect(cofe_pairs(methods), agents, unit)
     present = [f for f in FOLDS if any(f in m.common_folds for m in methods)]
     bars = [(f"{m.label} ({m.profile})" if len({x.profile for x in methods}) > 1 else m.label,
              {f: _stat(m.fold_values(f, _test("min_ade"))) for f in m.common_folds})
@@ -210,9 +214,10 @@ def build_report(paths: list[str | Path], dataset: Any = None,
 
 
 def write_report(paths: list[str | Path], out: str | Path, dataset: Any = None,
-                 scenes: list[str] | None = None, title: str | None = None) -> dict[str, Any]:
+                 scenes: list[str] | None = None, title: str | None = None,
+                 unit: str = DEFAULT_CLUSTER) -> dict[str, Any]:
     """Build the report and write it to ``out`` atomically; return the context."""
-    ctx = build_report(paths, dataset, scenes, title)
+    ctx = build_report(paths, dataset, scenes, title, unit)
     write_page(out, render("report.html", **{k: v for k, v in ctx.items()
                                             if k not in ("summary", "cofe_data")}))
     return ctx

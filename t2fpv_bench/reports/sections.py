@@ -9,7 +9,15 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench.raw import FOLDS
-from t2fpv_bench.reports.agents import MISS_DISTANCE, AgentErrors, bootstrap_mean, fold_errors
+from t2fpv_bench.reports.agents import (
+    BOOTSTRAP_SAMPLES,
+    DEFAULT_CLUSTER,
+    MISS_DISTANCE,
+    AgentErrors,
+    bootstrap_mean,
+    fold_errors,
+    level_label,
+)
 from t2fpv_bench.reports.html import HtmlTable
 from t2fpv_bench.reports.methods import (
     Method,
@@ -21,6 +29,14 @@ from t2fpv_bench.reports.methods import (
 )
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, paper_cell
 from t2fpv_bench.tables import Table
+
+
+#: What each resampling unit of :data:`~t2fpv_bench.reports.agents.CLUSTERS` resamples, as
+#: the CoFE table's note says it.
+UNIT_TEXT = {"block": "8 s time blocks of test windows (all rows whose window starts in the "
+                      "same 8 s of a raw file)",
+             "pedestrian": "pedestrian identities (all rows of one agent of a raw file)",
+             "scene": "test scenes (rows of one ego and window)"}
 
 
 def table3_tables(methods: list[Method]) -> list[HtmlTable]:
@@ -195,12 +211,20 @@ def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:
     return pairs
 
 
-def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
-                ) -> tuple[Table, list[dict[str, Any]]]:
+def _interval(b: dict[str, Any] | None) -> str:
+    return "-" if b is None else f"{b['mean']:+.3f} [{b['lo']:+.3f}, {b['hi']:+.3f}]"
+
+
+def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
+                unit: str = DEFAULT_CLUSTER) -> tuple[Table, list[dict[str, Any]]]:
     """The CoFE effect per combination: minADE with CoFE minus without, paired over the same
-    test agents and the same seeds, with a scene bootstrap 95 % interval (needs ``agents``)."""
+    test agents and the same seeds, with a bootstrap interval (:data:`~t2fpv_bench.reports.agents.LEVEL`)
+    that resamples clusters of test rows (``unit``, one of
+    :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
+    ``agents``)."""
     t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
-              title="CoFE effect: minADE with minus without CoFE (m), mean [95 % interval]")
+              title="CoFE effect: minADE with minus without CoFE (m), mean "
+              f"[{level_label()} interval]")
     data = []
     for without, with_ in pairs:
         seeds = sorted(set(without.seeds) & set(with_.seeds))
@@ -216,20 +240,14 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
                 diffs[f] = (np.array([b.folds[f]["test"]["min_ade"] - a.folds[f]["test"][
                     "min_ade"] for a, b in runs]), np.array([]))
                 continue
-            d = np.mean([agents.get(b, f).ade - agents.get(a, f).ade for a, b in runs],
-                        axis=0)
-            diffs[f] = (d, agents.get(runs[0][0], f).scene)
+            d = np.stack([agents.get(b, f).ade - agents.get(a, f).ade for a, b in runs])
+            diffs[f] = (d, agents.get(runs[0][0], f).clusters(unit))
         if agents is not None and diffs:
-            boot = bootstrap_mean(diffs)
-            for f in FOLDS:
-                b = boot["folds"].get(f)
-                cells.append("-" if b is None else
-                             f"{b['mean']:+.3f} [{b['lo']:+.3f}, {b['hi']:+.3f}]")
-            avg = boot["average"]
-            cells.append("-" if avg is None else
-                         f"{avg['mean']:+.3f} [{avg['lo']:+.3f}, {avg['hi']:+.3f}]")
+            boot = bootstrap_mean(diffs, unit=unit)
+            cells += [_interval(boot["folds"].get(f)) for f in FOLDS]
+            cells.append(_interval(boot["average"]))
             data.append({"predictor": without.predictor, "imputer": without.imputer,
-                         "seeds": seeds, **boot})
+                         "profile": without.profile, "seeds": seeds, **boot})
         else:
             means = {f: float(np.mean(v[0])) for f, v in diffs.items()}
             cells += [f"{means[f]:+.3f}" if f in means else "-" for f in FOLDS]
@@ -241,9 +259,11 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
         t.notes.append("differences of the recorded means only; the paired bootstrap needs "
                        "--dataset")
     else:
-        t.notes.append("negative: CoFE lowers the error. Per-agent differences averaged over "
-                       "the paired seeds; the interval resamples test scenes (1,000 draws); "
-                       "Avg resamples every fold and averages the fold means")
+        t.notes.append(
+            "negative: CoFE lowers the error. Mean of the per-agent differences over the paired "
+            f"seeds; the interval resamples {UNIT_TEXT[unit]} and, with several seeds, the "
+            f"seeds ({BOOTSTRAP_SAMPLES:,} draws); Avg resamples every fold and averages the "
+            "fold means")
     return t, data
 
 
