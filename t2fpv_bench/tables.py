@@ -2,7 +2,14 @@
 
 A :class:`Table` holds columns and rows of plain values (str, int, float, None); numbers are
 formatted at render time (``digits`` decimals for floats, thousands separators for ints in text;
-``-`` for None), so every format shows the same figures.
+``-`` for None, ``--`` in LaTeX), so every format shows the same figures.
+
+Text is made safe for each format, since names come from submitters: every format puts a cell
+on one line (control, line-separator and bidi-override characters become spaces); Markdown
+escapes the characters that would make markup (HTML, links, images, emphasis, code, table
+pipes); CSV prefixes a text cell that a spreadsheet would run as a formula (``=``, ``+``, ``-``,
+``@``) with ``'``; LaTeX escapes its special characters and writes ASCII only (accents dropped,
+other characters transliterated or ``?``), so it compiles under pdflatex without inputenc.
 """
 
 from __future__ import annotations
@@ -10,6 +17,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,12 +60,12 @@ class Table:
             return f"{value:.{self.digits}f}"
         if isinstance(value, int):
             return f"{value:,}" if thousands else str(value)
-        return str(value)
+        return one_line(str(value))
 
     def text(self) -> str:
         """Aligned plain text with a rule under the header."""
         cells = [[self.cell(v) for v in r] for r in self.rows]
-        head = [str(c) for c in self.columns]
+        head = [one_line(str(c)) for c in self.columns]
         widths = [max(len(r[i]) for r in [head, *cells]) for i in range(len(head))]
         align = self._align()
 
@@ -64,17 +73,15 @@ class Table:
             return "  ".join(c.ljust(w) if a == "l" else c.rjust(w)
                              for c, w, a in zip(row, widths, align, strict=True)).rstrip()
 
-        out = [self.title] if self.title else []
+        out = [one_line(self.title)] if self.title else []
         out += [line(head), "  ".join("-" * w for w in widths)]
         out += [line(r) for r in cells]
-        out += self.notes
+        out += [one_line(n) for n in self.notes]
         return "\n".join(out)
 
     def markdown(self) -> str:
-        """A GitHub-flavoured Markdown table (``|`` in cells escaped)."""
-        def esc(s: str) -> str:
-            return s.replace("|", "\\|")
-
+        """A GitHub-flavoured Markdown table; every text is escaped (:func:`md_escape`)."""
+        esc = md_escape
         align = ["---:" if a == "r" else ":---" for a in self._align()]
         out = [f"**{esc(self.title)}**", ""] if self.title else []
         out.append("| " + " | ".join(esc(str(c)) for c in self.columns) + " |")
@@ -88,20 +95,23 @@ class Table:
         """CSV with a header row; numbers unformatted (full precision), None empty."""
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(self.columns)
+        writer.writerow([csv_text(str(c)) for c in self.columns])
         for r in self.rows:
-            writer.writerow(["" if v is None else v for v in r])
+            writer.writerow(["" if v is None else csv_text(v) if isinstance(v, str) else v
+                             for v in r])
         return buf.getvalue().rstrip("\n")
 
     def latex(self) -> str:
-        """A ``tabular`` (booktabs rules) with LaTeX special characters escaped."""
+        """A ``tabular`` with booktabs rules (``\\usepackage{booktabs}``, said in its first
+        comment), every text escaped (:func:`latex_escape`), ``--`` for a missing value."""
         spec = "".join(self._align())
         out = [f"% {latex_escape(self.title)}"] if self.title else []
-        out += [f"\\begin{{tabular}}{{{spec}}}", "\\toprule",
+        out += [BOOKTABS_NOTE, f"\\begin{{tabular}}{{{spec}}}", "\\toprule",
                 " & ".join(latex_escape(str(c)) for c in self.columns) + " \\\\", "\\midrule"]
-        out += [" & ".join(latex_escape(self.cell(v, thousands=False)) for v in r) + " \\\\"
+        out += [" & ".join(latex_cell(self.cell(v, thousands=False)) for v in r) + " \\\\"
                 for r in self.rows]
         out += ["\\bottomrule", "\\end{tabular}"]
+        out += [f"% {latex_escape(n)}" for n in self.notes]
         return "\n".join(out)
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,7 +136,22 @@ class Table:
 
 _LATEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
           "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
-          "^": r"\textasciicircum{}"}
+          "^": r"\textasciicircum{}", "<": r"\textless{}", ">": r"\textgreater{}",
+          "|": r"\textbar{}", "\u00b1": r"$\pm$", "\u00d7": r"$\times$", "\u2013": "--",
+          "\u2014": "---", "\u2020": r"\dag{}", "\u00b5": r"$\mu$", "\u2212": "-",
+          "\u00df": "ss", "\u00e6": "ae", "\u00c6": "AE", "\u00f8": "o", "\u00d8": "O",
+          "\u0142": "l", "\u0141": "L", "\u2018": "`", "\u2019": "'", "\u201c": "``",
+          "\u201d": "''"}
+#: The comment every LaTeX table starts with: the package its rules need.
+BOOKTABS_NOTE = "% needs \\usepackage{booktabs} (\\toprule, \\midrule, \\bottomrule)"
+#: Characters that become a space in every format: C0/C1 controls, line and paragraph
+#: separators, bidi embeddings, overrides and isolates.
+_BREAKS = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u2066-\u2069]")
+#: Characters Markdown (GitHub-flavoured) would read as markup, escaped with a backslash.
+_MD = frozenset("\\`*_[]<>&|~!:@#()")
+#: First characters that make a spreadsheet read a cell as a formula.
+_FORMULA = ("=", "+", "-", "@")
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
 
 
 def format_duration(seconds: float) -> str:
@@ -144,6 +169,42 @@ def plural(n: int, word: str, words: str | None = None) -> str:
     return f"{n:,} {word}" if n == 1 else f"{n:,} {words or word + 's'}"
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line: control, line-separator and bidi characters become spaces."""
+    return _BREAKS.sub(" ", text)
+
+
+def md_escape(text: str) -> str:
+    """``text`` as literal Markdown (one line; no HTML, link, image, emphasis, code or pipe)."""
+    return "".join("\\" + ch if ch in _MD else ch for ch in one_line(text))
+
+
+def csv_text(text: str) -> str:
+    """A CSV text cell on one line, prefixed with ``'`` when a spreadsheet would read it as a
+    formula (starts with ``=``, ``+``, ``-`` or ``@`` and is not a plain number)."""
+    text = one_line(text)
+    if text.startswith(_FORMULA) and not _NUMBER.fullmatch(text):
+        return "'" + text
+    return text
+
+
 def latex_escape(text: str) -> str:
-    """``text`` with LaTeX's special characters escaped."""
-    return "".join(_LATEX.get(ch, ch) for ch in text)
+    """``text`` as ASCII LaTeX on one line: special characters escaped, accents dropped, a few
+    symbols mapped (``±``, ``×``, dashes, quotes), anything else ``?``."""
+    out = []
+    for ch in one_line(text):
+        if ch in _LATEX:
+            out.append(_LATEX[ch])
+        elif ch.isascii():
+            out.append(ch)
+        else:
+            base = "".join(c for c in unicodedata.normalize("NFKD", ch)
+                           if not unicodedata.combining(c))
+            out.append("".join(_LATEX.get(c, c) if c.isascii() or c in _LATEX else "?"
+                               for c in base) or "?")
+    return "".join(out)
+
+
+def latex_cell(text: str) -> str:
+    """A rendered cell as LaTeX: ``--`` for a missing value (``-``), else escaped."""
+    return "--" if text == "-" else latex_escape(text)
