@@ -170,6 +170,16 @@ def history_error(
             "after_last": _mean(dist[missing & ~seen_after])}
 
 
+
+def detection_history_error(history: np.ndarray, gt_hist: np.ndarray, valid: np.ndarray,
+                            is_ego: np.ndarray) -> dict[str, float | None]:
+    """:func:`history_error` over the detection rows only (``is_ego`` [A] False): the history
+    error `impute` reports (and, with the linear imputer, the paper's "Det MSE"); ego rows,
+    whose history is complete, would only add zeros."""
+    det = ~np.asarray(is_ego, dtype=bool)
+    return history_error(to_numpy(history)[det], np.asarray(gt_hist)[det],
+                         np.asarray(valid)[det])
+
 def fold_average(per_fold: Mapping[str, Any]) -> Any:
     """Average per-fold results: the plain mean of the fold values.
 

@@ -5,7 +5,8 @@ table3.tex (the paper's Table III layout, ours beside the paper's) into --out, a
 temporary directory renamed into place).  Entries are ranked by average minADE only against
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
-naming the file and field.  The ranking is also printed (--format, --json).
+naming the file and field.  The ranking is also printed (--format; --format csv prints exactly
+leaderboard.csv, --format json and --json exactly leaderboard.json's content).
 """
 
 from __future__ import annotations
@@ -30,17 +31,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handle ``leaderboard``."""
-    from t2fpv_bench.reports.leaderboard import leaderboard_data, ranking_table, write_leaderboard
+    from t2fpv_bench.reports.leaderboard import (
+        leaderboard_data,
+        ranking_table,
+        render_outputs,
+        write_leaderboard,
+    )
     from t2fpv_bench.reports.submissions import load_entries
 
     groups = write_leaderboard(load_entries(args.submissions), args.out,
                                source=args.submissions)
-    if args.json:
+    if args.json or args.format == "json":
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
+        return 0
+    if args.format == "csv":  # the very text of leaderboard.csv
+        print(render_outputs(groups, args.submissions)["leaderboard.csv"], end="")
         return 0
     parts = []
     for i, g in enumerate(groups, start=1):
-        table = ranking_table(g, wide=args.format in ("csv", "json"))
+        table = ranking_table(g)
         if g.differs:
             table.notes.append(f"group {i}, not ranked with group 1: " + "; ".join(g.differs))
         parts.append(table.render(args.format))

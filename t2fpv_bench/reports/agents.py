@@ -138,6 +138,31 @@ def fold_errors(run_dir: Path, fold_record: dict[str, Any], split: Any) -> Agent
     return AgentErrors(fold_record["fold"], ade, fde, **row_clusters(split))
 
 
+#: Layout of the optional ``histories/<fold>.npz`` a run may write: the imputed history (before
+#: the corrector) and the final one the predictor saw, [A, 8, 2] in the test split's row order.
+HISTORY_ARRAYS = ("imputed", "final")
+
+
+def read_histories(run: Any, fold: str, num_agents: int) -> dict[str, np.ndarray] | None:
+    """The run's recorded histories of ``fold`` (``histories/<fold>.npz``, arrays
+    :data:`HISTORY_ARRAYS`), or None when it recorded none."""
+    from t2fpv_bench.dataset.npzio import NpzError, read_npz
+
+    path = run.dir / "histories" / f"{fold}.npz"
+    if not path.is_file():
+        return None
+    try:
+        arrays = read_npz(path, max_bytes=64 * num_agents * 8 * 2 * 2 + (1 << 20),
+                          names=list(HISTORY_ARRAYS))
+    except (NpzError, OSError, ValueError, KeyError) as exc:
+        raise SubmissionError(f"{path}: unreadable histories file: {exc}") from None
+    for k in HISTORY_ARRAYS:
+        if arrays[k].shape != (num_agents, 8, 2):
+            raise SubmissionError(f"{path}: {k!r} has shape {arrays[k].shape}, expected "
+                                  f"({num_agents}, 8, 2)")
+    return arrays
+
+
 def bootstrap_mean(diffs: dict[str, tuple[np.ndarray, np.ndarray]],
                    samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
                    level: float = LEVEL, unit: str = DEFAULT_CLUSTER,

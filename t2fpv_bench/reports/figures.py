@@ -1,11 +1,13 @@
 """Figures as inline SVG text (matplotlib, Agg backend, deterministic output).
 
-* :func:`ade_per_fold` — grouped bars: minADE per fold per method, with the spread over seeds;
+* :func:`ade_per_fold` — grouped bars: minADE per fold (and the average, when given) per
+  method, with error bars for the spread over seeds where it is known;
 * :func:`ladder_figure` — the ablation ladder: per fold, one bar per rung (each adding one FPV
   error), in one panel per metric (a PNG, :func:`to_png`);
 * :func:`scene_figure` — the paper's Figure 3 style: one panel per method for one test scene,
   showing the raw detections, the imputed and corrected histories (when known), the
-  ground-truth history and future, and the K predicted futures.
+  ground-truth history and future (each agent in its own colour throughout), and the K
+  predicted futures; at most :data:`PANELS_PER_ROW` panels a row.
 
 Labels are plain text: a ``$`` is escaped so that matplotlib never reads a name as mathtext,
 and matplotlib escapes what it writes into the SVG.
@@ -21,6 +23,8 @@ from typing import Any
 import numpy as np
 
 #: Colours of the methods (bars) and of the agents (trajectories).
+#: Most scene panels side by side (more go to further rows).
+PANELS_PER_ROW = 3
 PALETTE = ("#1f5fa8", "#d9822b", "#2e8b57", "#a8321f", "#6a4c93", "#00838f", "#8d6e63",
            "#c2185b", "#558b2f", "#5d6d7e")
 
@@ -54,8 +58,9 @@ def to_svg(fig: Any) -> str:
 
 def ade_per_fold(methods: Sequence[tuple[str, dict[str, tuple[float, float | None]]]],
                  folds: Sequence[str], title: str = "minADE per fold") -> str:
-    """Grouped bar chart: for every fold, one bar per method (``(label, {fold: (mean,
-    std or None)})``), error bars where a std is known."""
+    """Grouped bar chart: for every fold of ``folds`` (which may end with an ``Avg`` group),
+    one bar per method (``(label, {fold: (mean, std or None)})``), error bars where a std is
+    known."""
     plt = _plt()
     n = max(len(methods), 1)
     width = 0.8 / n
@@ -139,16 +144,20 @@ def scene_figure(panels: Sequence[ScenePanel], title: str) -> str:
     """One panel per method, the same axes limits in all of them."""
     plt = _plt()
     n = len(panels)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False)
+    cols = min(n, PANELS_PER_ROW)
+    nrows = -(-n // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 4.2 * nrows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.set_axis_off()
     (x0, x1), (y0, y1) = _limits(panels)
-    for ax, p in zip(axes[0], panels, strict=True):
+    for ax, p in zip(axes.ravel(), panels, strict=False):
         for r in range(p.gt_hist.shape[0]):
             c = PALETTE[r % len(PALETTE)]
             for k in range(p.pred.shape[1]):
                 ax.plot(*_anchored(p, r, p.pred[r, k]).T, color=c, alpha=0.3, linewidth=0.7)
-            ax.plot(*p.gt_hist[r].T, color="#222", linewidth=1.4)
-            ax.plot(*np.concatenate([p.gt_hist[r, -1:], p.gt_fut[r]]).T, color="#222",
-                    linewidth=1.4, linestyle=(0, (3, 2)))
+            ax.plot(*p.gt_hist[r].T, color=c, linewidth=3.0, alpha=0.4)
+            ax.plot(*np.concatenate([p.gt_hist[r, -1:], p.gt_fut[r]]).T, color=c,
+                    linewidth=3.0, alpha=0.4, linestyle=(0, (3, 2)))
             if p.imputed is not None:
                 ax.plot(*p.imputed[r].T, color=c, linewidth=1.2, linestyle=(0, (1, 1.5)))
             if p.corrected is not None:
@@ -161,17 +170,19 @@ def scene_figure(panels: Sequence[ScenePanel], title: str) -> str:
         ax.set_aspect("equal", adjustable="box")
         ax.grid(color="#eceff2", linewidth=0.5)
         ax.set_xlabel("x (m)")
-    axes[0][0].set_ylabel("y (m)")
+    for row in axes:
+        row[0].set_ylabel("y (m)")
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color="#222", lw=1.4, label="GT history"),
-               Line2D([], [], color="#222", lw=1.4, ls=(0, (3, 2)), label="GT future"),
+    handles = [Line2D([], [], color="#777", lw=3.0, alpha=0.4, label="GT history"),
+               Line2D([], [], color="#777", lw=3.0, alpha=0.4, ls=(0, (3, 2)),
+                      label="GT future"),
                Line2D([], [], color="#777", marker="x", lw=0, label="raw detections (o: ego)"),
                Line2D([], [], color="#777", lw=1.2, ls=(0, (1, 1.5)), label="imputed history"),
                Line2D([], [], color="#777", lw=1.6, label="corrected history"),
                Line2D([], [], color="#777", lw=0.7, alpha=0.5, label="K predictions")]
-    fig.legend(handles=handles, loc="lower center", ncol=6, frameon=False, fontsize=7,
-               bbox_to_anchor=(0.5, -0.04))
+    fig.legend(handles=handles, loc="lower center", ncol=3 if cols < 3 else 6, frameon=False,
+               fontsize=7, bbox_to_anchor=(0.5, -0.04 / nrows))
     fig.suptitle(plain(title), fontsize=9)
     return to_svg(fig)
 

@@ -42,20 +42,23 @@ def environment() -> Any:
 @dataclass
 class HtmlTable:
     """A :class:`~t2fpv_bench.tables.Table` with per-cell emphasis, ready for a template:
-    ``bold`` holds ``(row, column)`` indices; ``id`` is the element id of the table."""
+    ``bold`` holds ``(row, column)`` indices; ``id`` is the element id of the table;
+    ``paper_rows`` the indices of rows that hold the paper's numbers (shown apart)."""
 
     table: Table
     bold: set[tuple[int, int]] = field(default_factory=set)
     id: str = ""
+    paper_rows: list[int] = field(default_factory=list)
 
     def context(self) -> dict[str, Any]:
-        """Title, columns, rows of ``{"text", "bold", "num"}`` cells and notes."""
+        """Title, columns, rows of ``{"text", "bold", "num"}`` cells, paper rows and notes."""
         t = self.table
         align = t.align if t.align is not None else ["l"] + ["r"] * (len(t.columns) - 1)
         rows = [[{"text": t.cell(v), "bold": (i, j) in self.bold, "num": align[j] == "r"}
                  for j, v in enumerate(r)] for i, r in enumerate(t.rows)]
         return {"id": self.id, "title": t.title, "columns": [str(c) for c in t.columns],
-                "num": [a == "r" for a in align], "rows": rows, "notes": list(t.notes)}
+                "num": [a == "r" for a in align], "rows": rows, "notes": list(t.notes),
+                "paper_rows": list(self.paper_rows)}
 
 
 def render(template: str, **context: Any) -> str:

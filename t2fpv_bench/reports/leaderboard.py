@@ -29,17 +29,15 @@ from t2fpv_bench.jsonio import dumps
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.html import HtmlTable, render
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_III, paper_cell
-from t2fpv_bench.reports.submissions import Entry, EntryError
-from t2fpv_bench.tables import Table
+from t2fpv_bench.reports.submissions import Entry, EntryError, plugin_label
+from t2fpv_bench.reports.table3 import Cell, table3_layout
+from t2fpv_bench.tables import Table, md_escape
 
 #: Files :func:`write_leaderboard` writes.
 OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard.json",
            "table3.tex")
 #: Profiles in the order their groups are listed (others follow, by name).
 PROFILE_ORDER = ("full", "quick", "smoke")
-#: Table III's column order: (imputer, cofe).
-TABLE3_COLUMNS = tuple((imp, cofe) for imp in ("linear", "smooth", "naomi")
-                       for cofe in (False, True))
 
 
 @dataclass
@@ -179,59 +177,76 @@ def _cell_name(cell: tuple[str, str, bool]) -> str:
     return f"{DISPLAY[imp]}{' + CoFE' if cofe else ''} + {DISPLAY[pred]}"
 
 
-def table3(group: Group) -> Table | None:
-    """The paper's Table III layout for the group's reproduced cells: one row per predictor,
-    columns imputer x CoFE, cells ``ours (paper)`` as ``minADE/minFDE``; None when no row of
-    the group reproduces a cell."""
-    cells = {r.cell: r for r in group.rows if r.cell is not None}
+def table3(group: Group) -> tuple[Table, list[int]] | None:
+    """The paper's Table III layout (:func:`~t2fpv_bench.reports.table3.table3_layout`) of the
+    group's runs, with the indices of its paper rows; None when the group holds no run (an
+    external entry names no plugins, so it has no place in the layout)."""
+    cells = []
+    for r in group.rows:
+        e = r.entries[0]
+        if e.kind != "run" or e.plugins is None:
+            continue
+        opts = e.plugin_options or {}
+        corr = e.plugins.get("corrector")
+        cells.append(Cell(plugin_label(e.plugins["predictor"], opts.get("predictor")),
+                          plugin_label(e.plugins["imputer"], opts.get("imputer")),
+                          None if corr is None else plugin_label(corr, opts.get("corrector")),
+                          r.min_ade, r.min_fde, group.folds, r.cell))
     if not cells:
         return None
-    cols = ["predictor"] + [f"{DISPLAY[i]}{'+CoFE' if c else ''}" for i, c in TABLE3_COLUMNS]
-    table = Table(cols, title=f"Table III layout: ours (paper), minADE/minFDE; {group.title}")
-    for pred in ("vrnn", "avrnn", "sgnet"):
-        if not any(k[0] == pred for k in cells):
-            continue
-        row: list[Any] = [DISPLAY[pred]]
-        for imp, cofe in TABLE3_COLUMNS:
-            pade, pfde = PAPER_TABLE_III[(pred, imp, cofe)]
-            r = cells.get((pred, imp, cofe))
-            ours = f"{r.min_ade:.2f}/{r.min_fde:.2f}" if r else "-"
-            row.append(f"{ours} ({pade:.2f}/{pfde:.2f})")
-        table.add(*row)
-    if group.folds != FOLDS:
-        table.notes.append(f"ours: average over {', '.join(group.folds)} only")
-    return table
+    return table3_layout(cells, f"Table III layout: minADE/minFDE; {group.title}")
 
 
 def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
-    """A JSON-ready description of the leaderboard (groups, their wide tables, entries)."""
-    return {
-        "generated_by": f"t2fpv-bench {__version__}",
-        "groups": [{"title": g.title, "dataset_hash": g.dataset_hash,
+    """A JSON-ready description of the leaderboard: per group its ranked ``rows`` (each with
+    its ``seeds`` and ``entries`` as lists, per-fold and average numbers) and, apart, the
+    ``paper_rows`` (the paper's Table III number beside a reproduced row, by that row's
+    rank)."""
+    out = []
+    for g in groups:
+        rows, paper = [], []
+        for r in g.rows:
+            rows.append({"rank": r.rank, "entry": r.name, "kind": r.kind, "seeds": r.seeds,
+                         "entries": [e.path.name for e in r.entries],
+                         "folds": {f: {"min_ade": a, "min_fde": d}
+                                   for f, (a, d) in r.folds.items()},
+                         "min_ade": r.min_ade, "min_fde": r.min_fde, "ade_std": r.ade_std})
+            if r.cell is not None:
+                pade, pfde = PAPER_TABLE_III[r.cell]
+                paper.append({"beside_rank": r.rank, "entry": f"{_cell_name(r.cell)} (paper, "
+                              "Table III)", "min_ade": pade, "min_fde": pfde,
+                              "folds": list(FOLDS)})
+        out.append({"title": g.title, "dataset_hash": g.dataset_hash,
                     "dataset_source": g.dataset_source, "profile": g.profile,
-                    "folds": list(g.folds), "differs": g.differs,
-                    "table": ranking_table(g, wide=True).to_dict(),
-                    "entries": [[e.path.name for e in r.entries] for r in g.rows]}
-                   for g in groups],
-    }
+                    "folds": list(g.folds), "differs": g.differs, "rows": rows,
+                    "paper_rows": paper})
+    return {"generated_by": f"t2fpv-bench {__version__}", "groups": out}
+
+
+def source_name(source: str | Path) -> str:
+    """How the pages name the entries directory: one spelling for ``submissions`` and
+    ``submissions/`` (or ``./submissions``)."""
+    return Path(os.path.normpath(source)).as_posix()
 
 
 def render_outputs(groups: list[Group], source: str) -> dict[str, str]:
     """The text of every file of :data:`OUTPUTS`."""
-    md = [f"# Leaderboard\n\nGenerated by t2fpv-bench {__version__} from `{source}`. "
+    source = source_name(source)
+    md = [f"# Leaderboard\n\nGenerated by t2fpv-bench {__version__} from {md_escape(source)}. "
           "Ranked by average minADE (K = 20, metres); entries are ranked only against entries "
           "on the same dataset, profile and folds.\n"]
     tex = [f"% Table III layout from the leaderboard (t2fpv-bench {__version__})"]
     for i, g in enumerate(groups):
-        md.append(f"## Group {i + 1}: {g.title}\n")
+        md.append(f"## Group {i + 1}: {md_escape(g.title)}\n")
         if g.differs:
-            md.append("Not ranked with group 1: " + "; ".join(g.differs) + ".\n")
+            md.append(md_escape("Not ranked with group 1: " + "; ".join(g.differs) + ".") + "\n")
         md.append(replace(ranking_table(g), title="").markdown() + "\n")
         t3 = table3(g)
         if t3 is not None:
-            tex += ["", t3.latex()]
+            md.append(t3[0].markdown() + "\n")
+            tex += ["", t3[0].latex()]
     if len(tex) == 1:
-        tex.append("% no entry reproduces a Table III cell")
+        tex.append("% no run entry to lay out")
     html = render("leaderboard.html", groups=[_group_context(g, i) for i, g in
                                              enumerate(groups)],
                   source=source, version=__version__, outputs=OUTPUTS)
@@ -274,7 +289,8 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
             "table": HtmlTable(replace(table, title=""), bold=best, id=f"group-{i + 1}"
                                ).context(),
             "paper_rows": sorted(paper_rows),
-            "table3": HtmlTable(t3, id=f"table3-{i + 1}").context() if t3 else None}
+            "table3": HtmlTable(t3[0], id=f"table3-{i + 1}", paper_rows=t3[1]).context()
+            if t3 else None}
 
 
 def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "submissions/"
@@ -286,7 +302,7 @@ def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "subm
     if out.exists() and not out.is_dir():
         raise OutputError(f"leaderboard output {out} is a file; expected a directory")
     groups = build_groups(entries)
-    texts = render_outputs(groups, source)
+    texts = render_outputs(groups, source_name(source))
     parent = out.resolve().parent
     tmp = parent / f".{out.name}.tmp-{os.getpid()}"
     old = parent / f".{out.name}.old-{os.getpid()}"

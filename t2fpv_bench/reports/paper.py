@@ -50,3 +50,12 @@ def paper_cell(plugins: dict[str, Any]) -> tuple[str, str, bool] | None:
         return None
     key = (pred or "", imp or "", plugins.get("corrector") is not None)
     return key if key in PAPER_TABLE_III else None
+
+
+def faithful_cell(record: dict[str, Any]) -> tuple[str, str, bool] | None:
+    """The Table III cell a run record reproduces: :func:`paper_cell` of its plugins when no
+    plugin option is set (a plugin with options is another method than the paper's)."""
+    opts = record.get("plugin_options") or {}
+    if any(opts.get(k) for k in opts):
+        return None
+    return paper_cell(record["plugins"])

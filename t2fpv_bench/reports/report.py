@@ -22,19 +22,18 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench import __version__
-from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import figures
-from t2fpv_bench.reports.agents import DEFAULT_CLUSTER
+from t2fpv_bench.reports.agents import DEFAULT_CLUSTER, read_histories
 from t2fpv_bench.reports.html import HtmlTable, render, write_page
 from t2fpv_bench.reports.methods import (
     Method,
     ReportError,
-    Run,
     _stat,
     _test,
     collect_runs,
     group_methods,
+    method_average,
 )
 from t2fpv_bench.reports.sections import (
     AgentCache,
@@ -48,14 +47,12 @@ from t2fpv_bench.reports.sections import (
     provenance_table,
     slices_table,
     summary_table,
+    table3_layout_tables,
     table3_tables,
 )
 
 #: Most methods drawn side by side in one trajectory figure.
 MAX_PANELS = 6
-#: Layout of the optional ``histories/<fold>.npz`` a run may write: the imputed history (before
-#: the corrector) and the final one the predictor saw, [A, 8, 2] in the test split's row order.
-HISTORY_ARRAYS = ("imputed", "final")
 
 
 
@@ -77,26 +74,6 @@ def default_scene(dataset: Any, fold: str) -> tuple[str, int]:
     missing = np.add.reduceat((~np.asarray(a["valid"])).sum(axis=1), start[:-1])
     score = np.where((rows >= 3) & (rows <= 6), missing, -1)
     return fold, int(np.argmax(score)) if score.max() >= 0 else 0
-
-
-def read_histories(run: Run, fold: str, num_agents: int) -> dict[str, np.ndarray] | None:
-    """The run's recorded histories of ``fold`` (``histories/<fold>.npz``, arrays
-    :data:`HISTORY_ARRAYS`), or None when it recorded none."""
-    from t2fpv_bench.dataset.npzio import NpzError, read_npz
-
-    path = run.dir / "histories" / f"{fold}.npz"
-    if not path.is_file():
-        return None
-    try:
-        arrays = read_npz(path, max_bytes=64 * num_agents * 8 * 2 * 2 + (1 << 20),
-                          names=list(HISTORY_ARRAYS))
-    except (NpzError, OSError, ValueError, KeyError) as exc:
-        raise SubmissionError(f"{path}: unreadable histories file: {exc}") from None
-    for k in HISTORY_ARRAYS:
-        if arrays[k].shape != (num_agents, 8, 2):
-            raise SubmissionError(f"{path}: {k!r} has shape {arrays[k].shape}, expected "
-                                  f"({num_agents}, 8, 2)")
-    return arrays
 
 
 def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
@@ -156,10 +133,15 @@ def build_report(paths: list[str | Path], dataset: Any = None,
     cofe_t, cofe_data = cofe_effect(cofe_pairs(methods), agents, unit)
     present = [f for f in FOLDS if any(f in m.common_folds for m in methods)]
     bars = [(f"{m.label} ({m.profile})" if len({x.profile for x in methods}) > 1 else m.label,
-             {f: _stat(m.fold_values(f, _test("min_ade"))) for f in m.common_folds})
+             {**{f: _stat(m.fold_values(f, _test("min_ade"))) for f in m.common_folds},
+              "Avg": method_average(m, _test("min_ade"))})
             for m in methods]
-    figs = [{"id": "fig-ade", "svg": figures.ade_per_fold(bars, present),
-             "caption": "minADE per fold per method (error bars: std over seeds)"}]
+    with_std = any(v[1] is not None for _, values in bars for v in values.values())
+    figs = [{"id": "fig-ade", "svg": figures.ade_per_fold(bars, [*present, "Avg"]),
+             "caption": "minADE per test fold and its plain average over the folds every seed "
+             "finished (Avg), per method; " + (
+                 "error bars: standard deviation over seeds (none for a single seed)"
+                 if with_std else "one seed per method, so no error bars")}]
     warnings: list[str] = []
     if dataset is not None:
         wanted = [parse_scene(s) for s in scenes] if scenes else (
@@ -172,9 +154,11 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                 continue
             figs.append({"id": f"fig-scene-{fold}-{index}", "svg": figures.scene_figure(
                 panels, f"test scene {fold}:{index}"), "caption": (
-                f"test scene {fold}:{index}: raw detections (x; o the ego), imputed history "
-                "(dotted), corrected history (solid, CoFE runs), GT history and future (black, "
-                "dashed future) and the K = 20 predictions. " + " ".join(notes)).strip()})
+                f"test scene {fold}:{index}, one panel per method: each agent in its own "
+                "colour, with its raw detections (x; o for the ego), imputed history (dotted), "
+                "corrected history (solid, CoFE runs), GT history and future (thick pale line, "
+                "the future dashed) and its K = 20 predictions (thin lines). "
+                + " ".join(notes)).strip()})
     else:
         warnings.append("no --dataset: the miss rate, the CoFE bootstrap, the trajectory "
                         "figures and the dataset card need it")
@@ -186,11 +170,12 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                     f"profile {', '.join(profiles)}, {len(methods)} methods, seeds "
                     f"{','.join(map(str, sorted({r.seed for r in runs})))}",
         "warnings": warnings,
-        "table3": [t.context() for t in table3_tables(methods)],
+        "table3": [t.context() for t in table3_layout_tables(methods)],
+        "table3_folds": [t.context() for t in table3_tables(methods)],
         "cofe": HtmlTable(cofe_t, id="cofe").context() if cofe_t.rows else None,
         "ego": HtmlTable(ego_table(methods), id="ego").context(),
         "slices": HtmlTable(slices_table(methods), id="slices").context(),
-        "history": HtmlTable(history_table(methods), id="history").context(),
+        "history": HtmlTable(history_table(methods, agents), id="history").context(),
         "errors": HtmlTable(errors_table(methods, miss), id="errors").context(),
         "provenance": HtmlTable(provenance_table(runs), id="provenance").context(),
         "card": None,

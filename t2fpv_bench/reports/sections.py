@@ -17,6 +17,7 @@ from t2fpv_bench.reports.agents import (
     bootstrap_mean,
     fold_errors,
     level_label,
+    read_histories,
 )
 from t2fpv_bench.reports.html import HtmlTable
 from t2fpv_bench.reports.methods import (
@@ -27,9 +28,9 @@ from t2fpv_bench.reports.methods import (
     _test,
     method_average,
 )
-from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, paper_cell
+from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, faithful_cell
+from t2fpv_bench.reports.table3 import Cell, table3_layout
 from t2fpv_bench.tables import Table
-
 
 #: What each resampling unit of :data:`~t2fpv_bench.reports.agents.CLUSTERS` resamples, as
 #: the CoFE table's note says it.
@@ -39,17 +40,35 @@ UNIT_TEXT = {"block": "8 s time blocks of test windows (all rows whose window st
              "scene": "test scenes (rows of one ego and window)"}
 
 
+def table3_layout_tables(methods: list[Method]) -> list[HtmlTable]:
+    """The paper's Table III layout (:func:`~t2fpv_bench.reports.table3.table3_layout`), one
+    table per profile: predictor rows, imputer x CoFE columns, our average over the folds
+    every seed finished (marked when not all five) and the paper's row under each of its
+    predictors."""
+    out = []
+    for profile in dict.fromkeys(m.profile for m in methods):
+        cells = []
+        for m in (m for m in methods if m.profile == profile):
+            a, d = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
+            cells.append(Cell(m.predictor, m.imputer, m.corrector, a[0], d[0],
+                              tuple(m.common_folds), faithful_cell(m.runs[0].record)))
+        t, paper_rows = table3_layout(cells, f"Table III layout (profile {profile}): "
+                                      "minADE/minFDE, mean over seeds")
+        out.append(HtmlTable(t, id=f"table3-{profile}", paper_rows=paper_rows))
+    return out
+
+
 def table3_tables(methods: list[Method]) -> list[HtmlTable]:
-    """Per predictor (and profile): rows imputer x CoFE, columns the five folds and the
-    average as ``minADE / minFDE`` (± std over seeds); the better of with and without CoFE
-    (lower minADE) in bold; the paper's average beside."""
+    """The per-fold detail of Table III, per predictor (and profile): rows imputer x CoFE,
+    columns the five folds and the average as ``minADE / minFDE`` (± std over seeds); the
+    better of with and without CoFE (lower minADE) in bold; the paper's average beside."""
     out = []
     keys = list(dict.fromkeys((m.predictor, m.profile) for m in methods))
     for pred, profile in keys:
         ms = [m for m in methods if m.predictor == pred and m.profile == profile]
         cols = ["imputer", "CoFE", "seeds", *FOLDS, "Avg", "paper Avg"]
         name = DISPLAY.get(pred, pred)
-        t = Table(cols, title=f"{name} (profile {profile}): minADE / minFDE, metres")
+        t = Table(cols, title=f"{name} (profile {profile}) per fold: minADE / minFDE, metres")
         ades: list[list[float | None]] = []
         for m in ms:
             cells, row_ade = [], []
@@ -62,10 +81,8 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
             star = "" if len(m.common_folds) == len(FOLDS) else "*"
             cells.append("-" if a[0] is None else f"{_pm(*a)} / {_pm(*d)}{star}")
             row_ade.append(a[0])
-            cell = paper_cell(m.runs[0].record["plugins"])
-            opts = m.runs[0].record.get("plugin_options", {})
-            faithful = cell is not None and not any(opts.get(k) for k in opts)
-            paper = PAPER_TABLE_III[cell] if faithful else None
+            cell = faithful_cell(m.runs[0].record)
+            paper = PAPER_TABLE_III[cell] if cell is not None else None
             t.add(DISPLAY.get(m.imputer, m.imputer), "yes" if m.cofe else "no",
                   ",".join(map(str, m.seeds)), *cells,
                   "-" if paper is None else f"{paper[0]:.2f} / {paper[1]:.2f}")
@@ -93,7 +110,7 @@ def summary_table(methods: list[Method]) -> Table:
                "paper ADE", "paper FDE"], title="runs in the report (averages over folds)")
     for m in methods:
         a, d = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
-        cell = paper_cell(m.runs[0].record["plugins"])
+        cell = faithful_cell(m.runs[0].record)
         paper = PAPER_TABLE_III.get(cell) if cell else None
         t.add(m.label, m.profile, ",".join(map(str, m.seeds)), " ".join(m.common_folds),
               a[0], d[0], a[1], paper[0] if paper else None, paper[1] if paper else None)
@@ -145,17 +162,61 @@ def slices_table(methods: list[Method]) -> Table:
     return t
 
 
-def history_table(methods: list[Method]) -> Table:
+def history_table(methods: list[Method], agents: AgentCache | None = None) -> Table:
     """History error (mean distance to the GT history, metres) of the imputed history and of
-    the final one (after the corrector), over all points and over the missing ones."""
-    t = Table(["method", "profile", "imputed all", "imputed missing", "final all",
-               "final missing", "change (missing)"],
-              title="history error before and after correction (mean over seeds and folds)")
+    the final one (after the corrector), over all points and over the missing ones, with one
+    definition: over the detection rows, as `impute` reports it
+    (:func:`~t2fpv_bench.metrics.detection_history_error`), computed from the runs' recorded
+    histories (needs ``agents``).  Without them, or for a run that recorded no histories, the
+    record's own numbers are shown, which average over every row (ego rows included), and the
+    title says so."""
+    from t2fpv_bench.metrics import detection_history_error
+
+    keys = [(s, k) for s in ("imputed", "final") for k in ("all", "missing")]
+
+    def detection(m: Method) -> list[float | None] | None:
+        if agents is None:
+            return None
+        per_fold: list[list[float | None]] = []
+        for f in m.common_folds:
+            split = agents.dataset.split(f, "test")
+            a = split.arrays
+            seeds = []
+            for r in m.runs:
+                hist = agents.histories(r, f)
+                if hist is None:
+                    return None
+                h = {s: detection_history_error(hist[s], a["gt_hist"], a["valid"], a["is_ego"])
+                     for s in ("imputed", "final")}
+                seeds.append([h[s][k] for s, k in keys])
+            per_fold.append([None if any(v[i] is None for v in seeds) else
+                             float(np.mean([v[i] for v in seeds])) for i in range(len(keys))])
+        return [None if not per_fold or any(v[i] is None for v in per_fold) else
+                float(np.mean([v[i] for v in per_fold])) for i in range(len(keys))]
+
+    rows = []
     for m in methods:
-        vals = [_avg_over_folds(m, lambda fr, s=s, k=k: fr["history_error"][s].get(k))
-                for s in ("imputed", "final") for k in ("all", "missing")]
+        vals = detection(m)
+        rows.append((m, vals if vals is not None else [_avg_over_folds(
+            m, lambda fr, s=s, k=k: fr["history_error"][s].get(k)) for s, k in keys],
+            vals is not None))
+    over = {ok for *_, ok in rows}
+    what = ("over detection rows, as impute reports it" if over == {True} else
+            "over all rows, ego rows included (the run records' numbers)" if over == {False}
+            else "over detection rows where the run recorded its histories, else over all "
+            "rows (column 'rows')")
+    cols = ["method", "profile", "imputed all", "imputed missing", "final all",
+            "final missing", "change (missing)"] + (["rows"] if len(over) > 1 else [])
+    t = Table(cols, title=f"history error before and after correction, {what} (metres; mean "
+              "over seeds, then over folds)")
+    for m, vals, ok in rows:
         change = None if vals[1] is None or vals[3] is None else vals[3] - vals[1]
-        t.add(m.label, m.profile, *vals, change)
+        extra = [("detections" if ok else "all")] if len(over) > 1 else []
+        t.add(m.label, m.profile, *vals, change, *extra)
+    if over != {True}:
+        t.notes.append("over all rows the 'all' columns are diluted by the ego rows (complete "
+                       "histories); pass --dataset, with runs that recorded histories/, for "
+                       "the detection rows")
     return t
 
 
@@ -186,6 +247,11 @@ class AgentCache:
             split = self.dataset.split(fold, "test")
             self._cache[key] = fold_errors(run.dir, run.folds[fold], split)
         return self._cache[key]
+
+    def histories(self, run: Run, fold: str) -> dict[str, np.ndarray] | None:
+        """The run's recorded histories of ``fold`` (:func:`~t2fpv_bench.reports.agents.
+        read_histories`), or None."""
+        return read_histories(run, fold, self.dataset.split(fold, "test").num_agents)
 
 
 def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | None]:
@@ -218,9 +284,9 @@ def _interval(b: dict[str, Any] | None) -> str:
 def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
                 unit: str = DEFAULT_CLUSTER) -> tuple[Table, list[dict[str, Any]]]:
     """The CoFE effect per combination: minADE with CoFE minus without, paired over the same
-    test agents and the same seeds, with a bootstrap interval (:data:`~t2fpv_bench.reports.agents.LEVEL`)
-    that resamples clusters of test rows (``unit``, one of
-    :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
+    test agents and the same seeds, with a bootstrap interval (coverage
+    :data:`~t2fpv_bench.reports.agents.LEVEL`) that resamples clusters of test rows (``unit``,
+    one of :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
     ``agents``)."""
     t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
               title="CoFE effect: minADE with minus without CoFE (m), mean "

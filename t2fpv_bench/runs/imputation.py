@@ -19,7 +19,7 @@ import torch
 
 from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module, to_numpy
-from t2fpv_bench.metrics import fold_average, history_error
+from t2fpv_bench.metrics import detection_history_error, fold_average, history_error
 from t2fpv_bench.raw import FOLDS, cache_root
 from t2fpv_bench.runs.config import RunError
 from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
@@ -104,7 +104,8 @@ def _test_errors(ds: Any, fold: str, imp: Any, corr: Any) -> tuple[dict, dict, i
         raise TrainingFailed(f"{exc} (fold {fold}, test)") from None
 
     def score(hist: np.ndarray) -> dict[str, Any]:
-        return history_error(to_numpy(hist)[det], arrays["gt_hist"][det], arrays["valid"][det])
+        return detection_history_error(hist, arrays["gt_hist"], arrays["valid"],
+                                       arrays["is_ego"])
 
     return score(imputed), score(final), int(det.sum())
 

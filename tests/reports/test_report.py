@@ -15,6 +15,7 @@ from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.reports import report as rp
 from t2fpv_bench.reports.agents import bootstrap_mean, fold_errors
+from t2fpv_bench.reports.methods import Run
 from t2fpv_bench.runs.record import read_record
 from tests.reports.support import make_run
 
@@ -34,7 +35,7 @@ def test_table3_cells_are_mean_and_std_over_seeds(built, grid: Path) -> None:
             if "cofe" in p.name]
     ades = [r["folds"]["eth"]["test"]["min_ade"] for r in runs]
     fdes = [r["folds"]["eth"]["test"]["min_fde"] for r in runs]
-    table = ctx["table3"][0]
+    table = ctx["table3_folds"][0]
     cofe_row = next(r for r in table["rows"] if r[1]["text"] == "yes")
     want = (f"{np.mean(ades):.3f}±{np.std(ades, ddof=1):.3f} / "
             f"{np.mean(fdes):.3f}±{np.std(fdes, ddof=1):.3f}")
@@ -50,7 +51,7 @@ def test_cofe_effect_is_paired_over_agents_with_an_interval(built, grid, tiny_re
     (effect,) = ctx["cofe_data"]
     ds = Dataset.open(tiny_report_ds)
     split = ds.split("eth", "test")
-    runs = {p.name: rp.Run(p, read_record(p / "result.json").to_dict())
+    runs = {p.name: Run(p, read_record(p / "result.json").to_dict())
             for p in grid.iterdir()}
     diffs = []
     for seed in (1, 2):
