@@ -4,9 +4,13 @@ RUN_DIR is a run directory (holding result.json) or a directory of run directori
 method over several seeds are pooled (mean ± std).  With --dataset (the dataset the runs were
 scored on) the report adds what needs per-agent errors, read back from the runs' predictions
 files: the miss rate at 2 m, the CoFE effect as a paired difference with a bootstrap 95 %
-interval, trajectory figures of test scenes (--scene FOLD:INDEX, repeatable; default: one chosen
-scene) and the dataset card.  The page loads nothing from the network and runs no script.
-The summary table is printed too (--format, --json).
+interval (resampling 8 s time blocks of test windows and the paired seeds; --interval-unit),
+trajectory figures of test scenes (--scene FOLD:INDEX, repeatable; default: one chosen scene)
+and the dataset card.  The page loads nothing from the network and runs no script.
+Every table of the page is printed too (--format text|md|csv|tex|json): the summary, the
+Table III layout and its per-fold detail, the CoFE effect, means/medians/miss rate, ego vs
+detections, the missing-history slices and the history error; --json prints them as one
+object with the CoFE intervals' numbers.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ from t2fpv_bench.commands import add_output_arguments
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``report``."""
+    from t2fpv_bench.reports.agents import CLUSTERS, DEFAULT_CLUSTER
+
     p = sub.add_parser("report", help="write a self-contained HTML report of runs",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories or grid "
@@ -27,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", action="append", metavar="FOLD:INDEX",
                    help="test scene to draw (repeatable), e.g. univ:120")
     p.add_argument("--title", help="page title")
+    p.add_argument("--interval-unit", choices=CLUSTERS, default=DEFAULT_CLUSTER,
+                   help="what the CoFE intervals resample: block (8 s time blocks of test "
+                   "windows; default), pedestrian (agent identities) or scene (test scenes)")
     p.add_argument("--out", default="report.html", metavar="FILE",
                    help="output file (report.html)")
     add_output_arguments(p, json_help='print the summary as JSON')
@@ -44,10 +53,13 @@ def run(args: argparse.Namespace) -> int:
         from t2fpv_bench.dataset import Dataset
 
         dataset = Dataset.open(args.dataset)
-    ctx = write_report(args.runs, args.out, dataset, args.scene, args.title)
-    if args.json:
+    ctx = write_report(args.runs, args.out, dataset, args.scene, args.title,
+                       args.interval_unit)
+    if args.json or args.format == "json":
         print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
-                          "cofe_effect": ctx["cofe_data"]}, sort_keys=True, allow_nan=False))
+                          "cofe_effect": ctx["cofe_data"],
+                          "tables": [t.to_dict() for t in ctx["tables"]]},
+                         sort_keys=True, allow_nan=False))
     else:
-        print(ctx["summary"].render(args.format))
+        print("\n\n".join(t.render(args.format) for t in ctx["tables"]))
     return 0

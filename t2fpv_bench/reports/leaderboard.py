@@ -164,8 +164,9 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
                   group.profile, group.dataset_hash[:12])
         if r.cell is not None:
             pade, pfde = PAPER_TABLE_III[r.cell]
+            shown = (pade, pfde) if wide else (f"{pade:.2f}", f"{pfde:.2f}")  # as printed
             table.add(None, f"{_cell_name(r.cell)} (paper, Table III)", "paper", "-",
-                      *[None] * len(fold_cols), pade, pfde, None, "paper", "T2FPV-ETH")
+                      *[None] * len(fold_cols), *shown, None, "paper", "T2FPV-ETH")
     if group.folds != FOLDS:
         table.notes.append(f"averages over {', '.join(group.folds)} only; the paper's are "
                            "over all 5 folds")

@@ -162,6 +162,11 @@ def build_report(paths: list[str | Path], dataset: Any = None,
     else:
         warnings.append("no --dataset: the miss rate, the CoFE bootstrap, the trajectory "
                         "figures and the dataset card need it")
+    layout = table3_layout_tables(methods)
+    per_fold = table3_tables(methods)
+    tables = {"ego": ego_table(methods), "slices": slices_table(methods),
+              "history": history_table(methods, agents), "errors": errors_table(methods, miss),
+              "provenance": provenance_table(runs)}
     profiles = sorted({m.profile for m in methods})
     ctx: dict[str, Any] = {
         "title": title or f"t2fpv-bench report: {len(runs)} run{'s' * (len(runs) != 1)}",
@@ -170,18 +175,17 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                     f"profile {', '.join(profiles)}, {len(methods)} methods, seeds "
                     f"{','.join(map(str, sorted({r.seed for r in runs})))}",
         "warnings": warnings,
-        "table3": [t.context() for t in table3_layout_tables(methods)],
-        "table3_folds": [t.context() for t in table3_tables(methods)],
+        "table3": [t.context() for t in layout],
+        "table3_folds": [t.context() for t in per_fold],
         "cofe": HtmlTable(cofe_t, id="cofe").context() if cofe_t.rows else None,
-        "ego": HtmlTable(ego_table(methods), id="ego").context(),
-        "slices": HtmlTable(slices_table(methods), id="slices").context(),
-        "history": HtmlTable(history_table(methods, agents), id="history").context(),
-        "errors": HtmlTable(errors_table(methods, miss), id="errors").context(),
-        "provenance": HtmlTable(provenance_table(runs), id="provenance").context(),
+        **{k: HtmlTable(t, id=k).context() for k, t in tables.items()},
         "card": None,
         "figures": figs,
         "summary": summary_table(methods),
         "cofe_data": cofe_data,
+        "tables": [summary_table(methods), *(t.table for t in layout),
+                   *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []),
+                   tables["errors"], tables["ego"], tables["slices"], tables["history"]],
         "configs": [{"run": r.record["run"], "json": json.dumps(
             {k: r.record[k] for k in ("plugins", "plugin_config", "plugin_options", "profile",
                                       "training", "environment") if k in r.record},
@@ -204,5 +208,5 @@ def write_report(paths: list[str | Path], out: str | Path, dataset: Any = None,
     """Build the report and write it to ``out`` atomically; return the context."""
     ctx = build_report(paths, dataset, scenes, title, unit)
     write_page(out, render("report.html", **{k: v for k, v in ctx.items()
-                                            if k not in ("summary", "cofe_data")}))
+                                            if k not in ("summary", "cofe_data", "tables")}))
     return ctx

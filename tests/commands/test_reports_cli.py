@@ -51,11 +51,11 @@ def test_submit_verify_and_leaderboard(setup, tiny_ds: Path, capsys) -> None:
     assert "| eth |" in capsys.readouterr().out
     rc = cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--format", "md"])
     out = capsys.readouterr().out
-    assert rc == 0 and "| 1 | cv <b>x</b> | external |" in out.replace("\\|", "|")
+    assert rc == 0 and "| 1 | cv \\<b\\>x\\</b\\> | external |" in out  # escaped, no raw HTML
     assert (tmp / "results" / "leaderboard.html").is_file()
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)["groups"][0]["table"]["rows"]
-    assert len(rows) == 5  # 3 entries, 2 paper rows
+    group = json.loads(capsys.readouterr().out)["groups"][0]
+    assert len(group["rows"]) == 3 and len(group["paper_rows"]) == 2  # paper rows apart
     (subs / "broken.json").write_text('{"entry_format": "t2fpv-bench-submission"}')
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results")]) == 2
     err = capsys.readouterr().err

@@ -54,7 +54,7 @@ def test_ranking_seeds_paper_rows_and_groups(subs: Path) -> None:
     paper = [r for r in table.rows if r[2] == "paper"]
     assert len(paper) == 3  # linear+vrnn, linear+cofe+vrnn, smooth+sgnet
     row = table.rows.index(next(r for r in table.rows if r[1] == "linear + cofe + vrnn")) + 1
-    assert table.rows[row][2] == "paper" and table.rows[row][-5:-3] == [1.31, 1.84]
+    assert table.rows[row][2] == "paper" and table.rows[row][-5:-3] == ["1.31", "1.84"]
     others = {(g.profile, g.folds): g for g in groups[1:]}
     assert "another training profile (smoke, not quick)" in " ".join(
         others[("smoke", ("eth", "hotel"))].differs)
@@ -73,8 +73,8 @@ def test_outputs_are_written_and_markup_is_escaped(subs: Path, tmp_path: Path) -
     assert "Content-Security-Policy" in html and "http://" not in html.replace(
         "http://www.w3.org", "")
     tex = (out / "table3.tex").read_text()
-    assert "\\begin{tabular}" in tex and "SGNet & - (1.00/1.28) & - (0.82/1.04) & 2." in tex
-    assert "VRNN &" in tex and "(1.31/1.84)" in tex
+    assert "\\begin{tabular}" in tex and "SGNet & ours & -- & -- & 2.200/2.200* & --" in tex
+    assert "VRNN & paper & 1.51/2.08 & 1.31/1.84 &" in tex
     csv = (out / "leaderboard.csv").read_text().splitlines()
     assert csv[0].startswith("group,rank,entry,kind,seeds,eth minADE")
     data = json.loads((out / "leaderboard.json").read_text())
