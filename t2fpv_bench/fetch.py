@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from t2fpv_bench.errors import RawDataError
+from t2fpv_bench.progress import show_progress
 from t2fpv_bench.raw import fetched_raw_dir, sha256_file
 
 #: Pinned source repository and commit (see the raw data's SOURCE.txt).
@@ -254,7 +255,7 @@ def fetch(dest: str | os.PathLike[str] | None = None, url: str | None = None,
             todo.append(p)
     total = sum(table[p][1] for p in todo)
     bar = tqdm(total=total, unit="B", unit_scale=True, desc="fetch raw ETH/UCY", file=sys.stderr,
-               disable=not progress or not todo, dynamic_ncols=True)
+               disable=not show_progress(progress) or not todo, dynamic_ncols=True)
     done_bytes = 0
     created: list[Path] = []  # directories this call made, deepest last
     ok = False

@@ -28,6 +28,7 @@ from t2fpv_bench.api import Corrector, Imputer, Predictor, plugin_label
 from t2fpv_bench.arrays import is_torch_module
 from t2fpv_bench.batch import OBS_LEN, PRED_LEN, SceneBatch
 from t2fpv_bench.errors import PluginError
+from t2fpv_bench.progress import show_progress
 
 
 def chunk_seed(seed: int, chunk_index: int) -> int:
@@ -142,7 +143,8 @@ def _chunks(
     start = np.asarray(batch.scene_start, dtype=np.int64)
     num_scenes = len(start) - 1
     bar = tqdm(
-        total=num_scenes, unit="scene", desc=desc, file=sys.stderr, disable=not progress
+        total=num_scenes, unit="scene", desc=desc, file=sys.stderr,
+        disable=not show_progress(progress)
     )
     try:
         for index, s0 in enumerate(range(0, num_scenes, int(batch_scenes))):

@@ -12,7 +12,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "t2fpv_bench"
 #: lower ones.
 LAYERS = {
     **dict.fromkeys(("constants", "errors", "atomic", "arrays", "jsonio", "tables", "interp",
-                     "batch"), 0),
+                     "batch", "progress"), 0),
     **dict.fromkeys(("raw", "fetch"), 1),
     "perception": 2,
     "dataset": 3,

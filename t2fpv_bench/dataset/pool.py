@@ -8,6 +8,8 @@ import signal
 import sys
 from typing import Any
 
+from t2fpv_bench.progress import show_progress
+
 
 def run_pool(func: Any, items: list[Any], workers: int, progress: bool, desc: str,
              unit: str) -> list[Any]:
@@ -17,7 +19,7 @@ def run_pool(func: Any, items: list[Any], workers: int, progress: bool, desc: st
 
     results: list[Any] = [None] * len(items)
     bar = tqdm(total=len(items), desc=desc, unit=unit, file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
+               disable=not show_progress(progress), dynamic_ncols=True)
     try:
         if workers <= 1:
             for i, item in enumerate(items):

@@ -21,6 +21,7 @@ import torch
 
 from t2fpv_bench.api import Plugin, TrainingSpec
 from t2fpv_bench.errors import BenchError
+from t2fpv_bench.progress import show_progress
 from t2fpv_bench.training.checkpoint import (
     CHECKPOINT_VERSION,
     CheckpointError,
@@ -276,4 +277,4 @@ def _progress(total: int, initial: int, where: str, enabled: bool) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, desc=where, unit="batch", file=sys.stderr,
-                disable=not enabled, dynamic_ncols=True, leave=False)
+                disable=not show_progress(enabled), dynamic_ncols=True, leave=False)
