@@ -105,7 +105,8 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
 
 
 def summary_table(methods: list[Method]) -> Table:
-    """One row per method: averages and the paper's number (what ``report`` prints)."""
+    """One row per method: averages and the paper's number as printed (2 decimals, text), for
+    a faithful run of a paper cell only (:func:`~t2fpv_bench.reports.paper.faithful_cell`)."""
     t = Table(["method", "profile", "seeds", "folds", "minADE", "minFDE", "std ADE",
                "paper ADE", "paper FDE"], title="runs in the report (averages over folds)")
     for m in methods:
@@ -113,7 +114,7 @@ def summary_table(methods: list[Method]) -> Table:
         cell = faithful_cell(m.runs[0].record)
         paper = PAPER_TABLE_III.get(cell) if cell else None
         t.add(m.label, m.profile, ",".join(map(str, m.seeds)), " ".join(m.common_folds),
-              a[0], d[0], a[1], paper[0] if paper else None, paper[1] if paper else None)
+              a[0], d[0], a[1], *([f"{v:.2f}" for v in paper] if paper else [None, None]))
     return t
 
 

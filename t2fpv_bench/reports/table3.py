@@ -56,13 +56,14 @@ def _column_name(imputer: str, corrector: str | None) -> str:
 
 def table3_layout(cells: Sequence[Cell], title: str, digits: int = 3) -> tuple[Table, list[int]]:
     """The layout of ``cells`` and the indices of its paper rows.  Columns: ``predictor``,
-    ``source`` (``ours`` or ``paper``), then every (imputer, corrector) present (each paper
-    imputer with and without CoFE once any method of a paper predictor is shown); a missing
+    ``source`` (``ours`` or ``paper``), then every (imputer, corrector) present (all the
+    paper's imputer x CoFE columns once a paper predictor is shown, as in the paper); a missing
     value is None."""
     preds = _order([c.predictor for c in cells], PAPER_PREDICTORS)
-    imps = _order([c.imputer for c in cells], PAPER_IMPUTERS)
-    corrs = {(c.imputer, c.corrector) for c in cells}
     paper_shown = any(p in PAPER_TABLE_III_PREDICTORS for p in preds)
+    imps = _order([*(PAPER_IMPUTERS if paper_shown else ()), *(c.imputer for c in cells)],
+                  PAPER_IMPUTERS)
+    corrs = {(c.imputer, c.corrector) for c in cells}
     columns: list[tuple[str, str | None]] = []
     for imp in imps:
         present = {c for i, c in corrs if i == imp}

@@ -152,3 +152,158 @@ def test_trajectory_panels_use_recorded_histories(tiny_report_ds, tmp_path) -> N
     want = fill_linear(np.asarray(a["obs"][r0:r1]), np.asarray(a["valid"][r0:r1]))
     np.testing.assert_allclose(by["linear + vrnn"].imputed, want)
     assert by["linear + vrnn"].corrected is None and notes == []
+
+
+# --- the statistics: clusters, level, seeds, pairing, miss rate --------------------------------
+
+def test_bootstrap_resamples_clusters_not_agents() -> None:
+    # 40 clusters of 25 identical rows: only the 40 cluster values vary, so the interval's
+    # width is ~2 x 1.96 cluster-level standard errors (resampling rows would give 1/5 of it;
+    # a 90 % interval 2 x 1.645)
+    v = np.random.default_rng(3).normal(0.0, 1.0, 40)
+    cluster = np.repeat(np.arange(40), 25)
+    out = bootstrap_mean({"eth": (v[cluster], cluster)})
+    eth = out["folds"]["eth"]
+    se = v.std() / np.sqrt(40)
+    assert eth["mean"] == pytest.approx(v.mean()) and eth["clusters"] == 40
+    assert 3.6 * se < eth["hi"] - eth["lo"] < 4.3 * se
+    assert out["level"] == 0.95 and out["unit"] == "block"
+
+
+def test_bootstrap_carries_the_spread_over_seeds() -> None:
+    # every row of seed 1 differs by 0.1, of seed 2 by 0.3: no spread over agents, so the
+    # interval is the seeds' alone; resampling the two seeds gives means 0.1, 0.2 or 0.3 with
+    # chances 1/4, 1/2, 1/4, so the 2.5 and 97.5 percentiles are exactly 0.1 and 0.3
+    cluster = np.repeat(np.arange(30), 4)
+    d = np.stack([np.full(120, 0.1), np.full(120, 0.3)])
+    eth = bootstrap_mean({"eth": (d, cluster)})["folds"]["eth"]
+    assert eth["mean"] == pytest.approx(0.2) and eth["seeds"] == 2
+    assert eth["lo"] == pytest.approx(0.1) and eth["hi"] == pytest.approx(0.3)
+
+
+def test_time_blocks_and_pedestrians_by_hand() -> None:
+    from t2fpv_bench.reports.agents import _dense, time_blocks
+
+    # file 0 steps by 10 frames (blocks of 200), file 1 by 6 (blocks of 120)
+    files = np.array([0, 0, 0, 0, 1, 1, 1])
+    starts = np.array([0, 10, 200, 390, 5, 11, 125])
+    assert time_blocks(files, starts).tolist() == [0, 0, 1, 1, 2, 2, 3]
+    assert _dense(files, np.array([7, 3, 7, 3, 7, 7, 1])).tolist() == [1, 0, 1, 0, 3, 3, 2]
+
+
+def test_cofe_table_states_the_level_and_unit(built) -> None:
+    ctx, html = built
+    (effect,) = ctx["cofe_data"]
+    assert effect["level"] == 0.95 and effect["unit"] == "block"
+    assert "[95 % interval]" in ctx["cofe"]["title"]
+    assert "8 s time blocks" in " ".join(ctx["cofe"]["notes"])
+
+
+def _shuffle_predictions(run: Path, fold: str) -> None:
+    """Rewrite the fold's predictions file with its rows in another order (same content)."""
+    import json
+
+    from t2fpv_bench.predictions import read_predictions, write_predictions
+    from t2fpv_bench.raw import sha256_file
+
+    path = run / "predictions" / f"{fold}.npz"
+    p = read_predictions(path)
+    perm = np.random.default_rng(0).permutation(p.pred.shape[0])
+    write_predictions(path, {k: np.asarray(v)[perm] for k, v in p.keys.items()}, p.pred[perm])
+    rec = json.loads((run / "result.json").read_text())
+    rec["folds"][fold]["predictions_sha256"] = sha256_file(path)
+    (run / "result.json").write_text(json.dumps(rec))
+
+
+def test_paired_rows_are_matched_by_agent_id_not_position(tiny_report_ds, tmp_path) -> None:
+    ds = Dataset.open(tiny_report_ds)
+    split = ds.split("eth", "test")
+    a = make_run(tmp_path, tiny_report_ds, folds=("eth",))
+    b = make_run(tmp_path, tiny_report_ds, corrector="cofe", folds=("eth",))
+    before = fold_errors(b, read_record(b / "result.json").to_dict()["folds"]["eth"], split)
+    _shuffle_predictions(b, "eth")
+    after = fold_errors(b, read_record(b / "result.json").to_dict()["folds"]["eth"], split)
+    np.testing.assert_array_equal(after.ade, before.ade)
+    # in make_run the CoFE run is 0.3 m better on every agent, up to jitters of 0.05
+    ctx = rp.build_report([a, b], ds)
+    eth = ctx["cofe_data"][0]["folds"]["eth"]
+    assert -0.35 < eth["lo"] <= eth["mean"] <= eth["hi"] < -0.25
+
+
+def test_miss_rate_counts_final_errors_over_2_m() -> None:
+    from t2fpv_bench.reports.agents import AgentErrors
+
+    z = np.zeros(4, dtype=np.int64)
+    e = AgentErrors("eth", ade=np.array([1.0, 1.5, 3.0, 0.5]),
+                    fde=np.array([2.5, 2.1, 3.0, 0.5]), scene=z, block=z, pedestrian=z)
+    assert e.miss_rate() == 0.75  # minFDE over 2 m: rows 0, 1, 2 (minADE would give 0.25)
+
+
+# --- labels and layout --------------------------------------------------------------------------
+
+def test_table3_layout_is_predictor_rows_by_imputer_cofe_columns(built, grid) -> None:
+    ctx, html = built
+    layout = ctx["table3"][0]
+    assert layout["columns"] == ["predictor", "source", "linear", "linear+CoFE", "smooth",
+                                 "smooth+CoFE", "NAOMI", "NAOMI+CoFE"]
+    ours, paper = layout["rows"]
+    assert layout["paper_rows"] == [1] and paper[1]["text"] == "paper"
+    assert [c["text"] for c in paper[2:]] == ["1.51/2.08", "1.31/1.84", "1.76/2.65",
+                                              "1.35/1.89", "1.39/1.97", "1.25/1.73"]
+    recs = [read_record(p / "result.json").to_dict() for p in sorted(grid.iterdir())
+            if "cofe" in p.name]
+    ade = np.mean([np.mean([r["folds"][f]["test"]["min_ade"] for f in ("eth", "hotel")])
+                   for r in recs])
+    fde = np.mean([np.mean([r["folds"][f]["test"]["min_fde"] for f in ("eth", "hotel")])
+                   for r in recs])
+    # two folds only: marked in the cell, and the note says over which
+    assert ours[3]["text"] == f"{ade:.3f}/{fde:.3f}*" and ours[4]["text"] == "-"
+    assert "* average over eth, hotel only" in layout["notes"][0]
+    assert '<tr class="paper">' in html
+
+
+def test_history_error_is_over_detection_rows(tiny_report_ds, tmp_path) -> None:
+    from t2fpv_bench.dataset.npzio import write_npz
+
+    ds = Dataset.open(tiny_report_ds)
+    run = make_run(tmp_path, tiny_report_ds, folds=("eth",))
+    a = ds.split("eth", "test").arrays
+    hist = np.asarray(a["gt_hist"], np.float64).copy()
+    hist[~np.asarray(a["is_ego"]), :, 0] += 0.1  # detections 0.1 m off, egos exact
+    (run / "histories").mkdir()
+    write_npz(run / "histories" / "eth.npz", {"imputed": hist.astype(np.float32),
+                                               "final": hist.astype(np.float32)})
+    t = rp.build_report([run], ds)["history"]
+    assert "over detection rows" in t["title"]
+    row = [c["text"] for c in t["rows"][0]]
+    assert row[2] == "0.100" and row[4] == "0.100"  # over all rows the egos' zeros dilute it
+    plain = rp.build_report([run])["history"]  # no dataset: the record's all-row numbers
+    assert "over all rows, ego rows included" in plain["title"]
+
+
+def test_paper_cell_only_for_faithful_plugins_in_every_table(tiny_report_ds, tmp_path) -> None:
+    import json
+
+    run = make_run(tmp_path, tiny_report_ds, folds=("eth",))
+    rec = json.loads((run / "result.json").read_text())
+    rec["plugin_options"]["predictor"] = {"noise": "gaussian"}
+    (run / "result.json").write_text(json.dumps(rec))
+    ctx = rp.build_report([run])
+    summary = ctx["summary"]
+    assert summary.rows[0][-2:] == [None, None]  # the summary (text table) shows no paper cell
+    assert ctx["table3_folds"][0]["rows"][0][-1]["text"] == "-"  # nor the page
+    assert all(r[1]["text"] != "paper" for r in ctx["table3"][0]["rows"])
+
+
+def test_every_table_is_exported_with_three_decimals(built) -> None:
+    ctx, _ = built
+    titles = [t.title for t in ctx["tables"]]
+    for want in ("runs in the report", "Table III layout", "per fold", "CoFE effect",
+                 "miss rate", "ego vs detections", "missing history", "history error"):
+        assert any(want in t for t in titles), want
+    text = "\n".join(t.cell(v) for t in ctx["tables"] for r in t.rows for v in r)
+    numbers = re.findall(r"(?<![\d.])\d+\.\d+(?![\d.])", text)
+    from t2fpv_bench.reports.paper import PAPER_TABLE_III
+
+    paper = {f"{v:.2f}" for pair in PAPER_TABLE_III.values() for v in pair}
+    assert numbers and all(len(n.split(".")[1]) == 3 or n in paper for n in numbers)
