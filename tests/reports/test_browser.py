@@ -1,6 +1,8 @@
 """A generated report and leaderboard opened in a real headless browser (Debian's chromium
 driven by Playwright): tables and figures render, the console stays clean, injected markup is
-inert.  Screenshots go to ``$T2FPV_BENCH_SCREENSHOTS`` when set (else the test's tmp dir).
+inert, and the pages fit: no horizontal scroll at 1400 px with a 5-fold group, and at 400 px
+every table scrolls in a box of its own while figures keep their natural size (readable text)
+in theirs.  Screenshots go to ``$T2FPV_BENCH_SCREENSHOTS`` when set (else the test's tmp dir).
 
 The browser is required: without Playwright or chromium the test fails saying what to install
 (``.ci/run`` installs both).  ``$T2FPV_BENCH_CHROMIUM`` overrides the browser's path.
@@ -15,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.leaderboard import write_leaderboard
 from t2fpv_bench.reports.report import write_report
 from t2fpv_bench.reports.submissions import load_entries, record_entry, write_entry
@@ -53,19 +56,23 @@ def pages(grid: Path, tiny_report_ds: Path, tmp_path_factory: pytest.TempPathFac
     tmp = tmp_path_factory.mktemp("browser")
     evil = make_run(tmp / "runs", tiny_report_ds, predictor_name=EVIL,
                     predictor_distribution="evil", folds=("eth", "hotel"), base=1.4)
+    # a 5-fold group: smooth + sgnet with and without CoFE, two seeds each (the widest cells)
+    five = [make_run(tmp / "five", tiny_report_ds, imputer="smooth", predictor="sgnet",
+                     corrector=c, seed=s, folds=FOLDS, base=1.1) for c in (None, "cofe")
+            for s in (1, 2)]
     report = tmp / "report.html"
-    write_report([grid, evil], report, Dataset.open(tiny_report_ds), scenes=["eth:5"],
-                 title=f"report {EVIL}")
+    write_report([grid, evil, tmp / "five"], report, Dataset.open(tiny_report_ds),
+                 scenes=["eth:5"], title=f"report {EVIL}")
     subs = tmp / "subs"
-    for i, run in enumerate([*sorted(grid.iterdir()), evil]):
+    for i, run in enumerate([*sorted(grid.iterdir()), evil, *five]):
         rec, name = record_entry(run)
         write_entry(rec, subs, f"{i}-{name}")
     write_leaderboard(load_entries(subs), tmp / "results")
     return report, tmp / "results" / "leaderboard.html"
 
 
-def _open(browser, path: Path, shot: str):
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+def _open(browser, path: Path, shot: str, width: int = 1400):
+    page = browser.new_page(viewport={"width": width, "height": 900})
     problems: list[str] = []
     page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
             if m.type in ("error", "warning") else None)
@@ -97,7 +104,7 @@ def test_report_renders_in_a_browser(browser, pages) -> None:
     for i in range(2):
         box = svgs.nth(i).bounding_box()
         assert box and box["width"] > 300 and box["height"] > 150
-    assert page.locator("#cofe tbody tr").count() == 1
+    assert page.locator("#cofe tbody tr").count() == 2  # linear + vrnn, smooth + sgnet
     assert page.locator("td.b").count() >= 3  # bold CoFE cells
     _inert(page)
     page.close()
@@ -106,10 +113,48 @@ def test_report_renders_in_a_browser(browser, pages) -> None:
 def test_leaderboard_renders_in_a_browser(browser, pages) -> None:
     page, problems = _open(browser, pages[1], "leaderboard.png")
     assert problems == []
-    rows = page.locator("#group-1 tbody tr")
+    rows = page.locator("#group-2 tbody tr")
     assert rows.count() == 5  # 3 methods + 2 paper rows
-    assert page.locator("#group-1 tr.paper").count() == 2
-    first = page.locator("#group-1 tbody tr").first.inner_text()
+    assert page.locator("#group-2 tr.paper").count() == 2
+    first = page.locator("#group-2 tbody tr").first.inner_text()
     assert "linear + cofe + vrnn" in first and "reproduced" in first
     _inert(page)
     page.close()
+
+
+#: Layout facts read from the page: its width, and per scroll box (tables, figures) its width,
+#: its content's width and right edge, and what it holds.
+LAYOUT = """() => ({
+  page: document.documentElement.scrollWidth,
+  bare: [...document.querySelectorAll('table.t')].filter(
+      t => !t.parentElement.classList.contains('scroll')).length,
+  boxes: [...document.querySelectorAll('.scroll')].map(b => ({
+      client: b.clientWidth, scroll: b.scrollWidth, right: b.getBoundingClientRect().right,
+      overflow: getComputedStyle(b).overflowX, table: !!b.querySelector('table.t'),
+      svg: b.querySelector('svg') ? {shown: b.querySelector('svg').getBoundingClientRect().width,
+                                     natural: b.querySelector('svg').width.baseVal.value}
+                                  : null}))
+})"""
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["report", "leaderboard"])
+def test_pages_fit_at_1400_and_scroll_per_table_at_400(browser, pages, which) -> None:
+    name = ("report", "leaderboard")[which]
+    page, problems = _open(browser, pages[which], f"{name}-1400.png")
+    wide = page.evaluate(LAYOUT)
+    page.close()
+    assert problems == [] and wide["bare"] == 0  # every table sits in its scroll box
+    assert wide["page"] <= 1400, f"{name}: page {wide['page']} px wide at 1400"
+    for box in wide["boxes"]:
+        if box["table"]:  # the 5-fold tables fit without scrolling
+            assert box["scroll"] <= box["client"] + 1, (name, box)
+    page, problems = _open(browser, pages[which], f"{name}-400.png", width=400)
+    narrow = page.evaluate(LAYOUT)
+    page.close()
+    assert problems == [] and narrow["page"] <= 400, f"{name}: page {narrow['page']} px at 400"
+    assert any(b["scroll"] > b["client"] for b in narrow["boxes"])  # something scrolls, boxed
+    for box in narrow["boxes"]:
+        assert box["overflow"] == "auto" and box["right"] <= 400 + 1, (name, box)
+        if box["svg"]:  # figures keep their natural size: their text stays readable
+            assert box["svg"]["shown"] >= 0.99 * box["svg"]["natural"], (name, box)
+
