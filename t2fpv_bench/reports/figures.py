@@ -146,7 +146,8 @@ def scene_figure(panels: Sequence[ScenePanel], title: str) -> str:
     n = len(panels)
     cols = min(n, PANELS_PER_ROW)
     nrows = -(-n // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 4.2 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 4.6 * nrows), squeeze=False,
+                             gridspec_kw={"hspace": 0.45})
     for ax in axes.ravel()[n:]:
         ax.set_axis_off()
     (x0, x1), (y0, y1) = _limits(panels)

@@ -292,6 +292,7 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
     t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
               title="CoFE effect: minADE with minus without CoFE (m), mean "
               f"[{level_label()} interval]")
+    t.align = ["l", "l", "l", "l", *["r"] * (len(FOLDS) + 1)]
     data = []
     for without, with_ in pairs:
         seeds = sorted(set(without.seeds) & set(with_.seeds))
