@@ -87,8 +87,8 @@ class Table:
         out.append("| " + " | ".join(esc(str(c)) for c in self.columns) + " |")
         out.append("| " + " | ".join(align) + " |")
         out += ["| " + " | ".join(esc(self.cell(v)) for v in r) + " |" for r in self.rows]
-        if self.notes:
-            out += [""] + [esc(n) for n in self.notes]
+        for n in self.notes:  # one paragraph each
+            out += ["", esc(n)]
         return "\n".join(out)
 
     def csv(self) -> str:
