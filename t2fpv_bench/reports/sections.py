@@ -106,15 +106,23 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
 
 def summary_table(methods: list[Method]) -> Table:
     """One row per method: averages and the paper's number as printed (2 decimals, text), for
-    a faithful run of a paper cell only (:func:`~t2fpv_bench.reports.paper.faithful_cell`)."""
+    a faithful run of a paper cell (:func:`~t2fpv_bench.reports.paper.faithful_cell`) averaged
+    over all five folds only: the paper's is a 5-fold average."""
     t = Table(["method", "profile", "seeds", "folds", "minADE", "minFDE", "std ADE",
                "paper ADE", "paper FDE"], title="runs in the report (averages over folds)")
+    t.align = ["l", "l", "l", "l", "r", "r", "r", "r", "r"]
+    partial = False
     for m in methods:
         a, d = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
         cell = faithful_cell(m.runs[0].record)
         paper = PAPER_TABLE_III.get(cell) if cell else None
+        if paper and len(m.common_folds) != len(FOLDS):
+            paper, partial = None, True
         t.add(m.label, m.profile, ",".join(map(str, m.seeds)), " ".join(m.common_folds),
               a[0], d[0], a[1], *([f"{v:.2f}" for v in paper] if paper else [None, None]))
+    if partial:
+        t.notes.append("the paper's numbers are 5-fold averages: shown only beside averages "
+                       "over all five folds")
     return t
 
 

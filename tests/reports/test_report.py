@@ -284,15 +284,24 @@ def test_history_error_is_over_detection_rows(tiny_report_ds, tmp_path) -> None:
 def test_paper_cell_only_for_faithful_plugins_in_every_table(tiny_report_ds, tmp_path) -> None:
     import json
 
-    run = make_run(tmp_path, tiny_report_ds, folds=("eth",))
-    rec = json.loads((run / "result.json").read_text())
+    from t2fpv_bench.raw import FOLDS
+
+    plain = make_run(tmp_path / "a", tiny_report_ds, folds=FOLDS)
+    opts = make_run(tmp_path / "b", tiny_report_ds, folds=FOLDS)
+    rec = json.loads((opts / "result.json").read_text())
     rec["plugin_options"]["predictor"] = {"noise": "gaussian"}
-    (run / "result.json").write_text(json.dumps(rec))
-    ctx = rp.build_report([run])
-    summary = ctx["summary"]
-    assert summary.rows[0][-2:] == [None, None]  # the summary (text table) shows no paper cell
+    (opts / "result.json").write_text(json.dumps(rec))
+    assert rp.build_report([plain])["summary"].rows[0][-2:] == ["1.51", "2.08"]  # 5 folds
+    ctx = rp.build_report([opts])
+    assert ctx["summary"].rows[0][-2:] == [None, None]  # the summary (text table): no paper
     assert ctx["table3_folds"][0]["rows"][0][-1]["text"] == "-"  # nor the page
     assert all(r[1]["text"] != "paper" for r in ctx["table3"][0]["rows"])
+
+
+def test_no_paper_number_beside_a_partial_average(built) -> None:
+    ctx, _ = built  # eth and hotel only
+    assert all(r[-2:] == [None, None] for r in ctx["summary"].rows)
+    assert "5-fold averages" in ctx["summary"].notes[0]
 
 
 def test_every_table_is_exported_with_three_decimals(built) -> None:
