@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from t2fpv_bench.commands import add_output_arguments
 
@@ -61,5 +62,15 @@ def run(args: argparse.Namespace) -> int:
                           "tables": [t.to_dict() for t in ctx["tables"]]},
                          sort_keys=True, allow_nan=False))
     else:
-        print("\n\n".join(t.render(args.format) for t in ctx["tables"]))
+        print("\n\n".join(_export(t, args.format) for t in ctx["tables"]))
     return 0
+
+
+def _export(table: Any, fmt: str) -> str:
+    """One table of the report in ``fmt``; in CSV its title comes first, as a one-cell row."""
+    from t2fpv_bench.tables import Table
+
+    if fmt == "csv" and table.title:
+        return Table([table.title]).csv() + "\n" + table.csv()
+    return table.render(fmt)
+

@@ -316,3 +316,15 @@ def test_every_table_is_exported_with_three_decimals(built) -> None:
 
     paper = {f"{v:.2f}" for pair in PAPER_TABLE_III.values() for v in pair}
     assert numbers and all(len(n.split(".")[1]) == 3 or n in paper for n in numbers)
+
+
+def test_report_command_prints_every_table(grid, tiny_report_ds, tmp_path, capsys) -> None:
+    from t2fpv_bench import cli
+
+    assert cli.main(["report", str(grid), "--dataset", str(tiny_report_ds), "--out",
+                     str(tmp_path / "r.html"), "--format", "csv"]) == 0
+    out = capsys.readouterr().out
+    for title in ("runs in the report", "Table III layout", "per fold", "CoFE effect",
+                  "by fraction of missing history points", "history error"):
+        assert any(line.strip('"').startswith(title) or title in line.split(",")[0]
+                   for line in out.splitlines()), title
