@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "windows; default), pedestrian (agent identities) or scene (test scenes)")
     p.add_argument("--out", default="report.html", metavar="FILE",
                    help="output file (report.html)")
-    add_output_arguments(p, json_help='print the summary as JSON')
+    add_output_arguments(p, json_help='print the summary, every table and the CoFE intervals '
+                         'as JSON')
     p.set_defaults(func=run)
 
 
