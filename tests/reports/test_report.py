@@ -165,8 +165,8 @@ def test_bootstrap_resamples_clusters_not_agents() -> None:
     out = bootstrap_mean({"eth": (v[cluster], cluster)})
     eth = out["folds"]["eth"]
     se = v.std() / np.sqrt(40)
-    assert eth["mean"] == pytest.approx(v.mean()) and eth["clusters"] == 40
     assert 3.6 * se < eth["hi"] - eth["lo"] < 4.3 * se
+    assert eth["mean"] == pytest.approx(v.mean()) and eth["clusters"] == 40
     assert out["level"] == 0.95 and out["unit"] == "block"
 
 
@@ -177,8 +177,8 @@ def test_bootstrap_carries_the_spread_over_seeds() -> None:
     cluster = np.repeat(np.arange(30), 4)
     d = np.stack([np.full(120, 0.1), np.full(120, 0.3)])
     eth = bootstrap_mean({"eth": (d, cluster)})["folds"]["eth"]
-    assert eth["mean"] == pytest.approx(0.2) and eth["seeds"] == 2
     assert eth["lo"] == pytest.approx(0.1) and eth["hi"] == pytest.approx(0.3)
+    assert eth["mean"] == pytest.approx(0.2) and eth["seeds"] == 2
 
 
 def test_time_blocks_and_pedestrians_by_hand() -> None:
