@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handle ``ablate``."""
-    from t2fpv_bench.ablation import ablate, ablation_table
+    from t2fpv_bench.grid.ablation import ablate, ablation_table
     from t2fpv_bench.jsonio import dumps
     from t2fpv_bench.raw import resolve_raw_dir
 

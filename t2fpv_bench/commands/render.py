@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     noise, record = None, None
     fold = name.split("/")[0]
     if fold in FOLDS:
-        from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+        from t2fpv_bench.card.kalman_fit import read_fold_noise
 
         print(f"t2fpv-bench: estimating fold {fold}'s Kalman noise from its train split",
               file=sys.stderr)

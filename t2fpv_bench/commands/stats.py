@@ -18,8 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the card of a verified dataset."""
+    from t2fpv_bench.card.split_card import card_table
     from t2fpv_bench.dataset import Dataset
-    from t2fpv_bench.dataset.card import card_table
     from t2fpv_bench.raw import FOLDS, SPLITS
 
     ds = Dataset.open(args.dir)
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                   "matched pedestrian's own detections")
         kal = ds.manifest.get("params", {}).get("kalman_noise")
         if kal:
-            from t2fpv_bench.dataset.kalman_fit import describe_noise
+            from t2fpv_bench.card.kalman_fit import describe_noise
 
             print("tracker Kalman noise estimated per fold from its train split: " + "; ".join(
                 f"{fold} {describe_noise(f)}" for fold, f in kal["folds"].items()))

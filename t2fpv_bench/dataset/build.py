@@ -2,12 +2,13 @@
 
 Plan: read the 74 split files; every distinct raw content (by sha256) is windowed once; train and
 val keep the location-balanced subsample (:mod:`.balance`), test keeps every window.  ``sim``
-first estimates every fold's Kalman noise from its train split (:mod:`.kalman_fit`).  The union
-of the windows any fold/split needs is then perceived ONCE per distinct content, in work units of
-at most :data:`CHUNK` windows (run in a process pool); within a unit the windows each fold needs
-are tracked with that fold's noise and assembled; then every fold/split picks its scenes.  Work
-units and their seeds depend only on the raw data and the seed, and results are put together
-in unit order, so the bytes do not depend on the number of workers.
+first estimates every fold's Kalman noise from its train split
+(:mod:`~t2fpv_bench.card.kalman_fit`).  The union of the windows any fold/split needs is then
+perceived ONCE per distinct content, in work units of at most :data:`CHUNK` windows (run in a
+process pool); within a unit the windows each fold needs are tracked with that fold's noise and
+assembled; then every fold/split picks its scenes.  Work units and their seeds depend only on the
+raw data and the seed, and results are put together in unit order, so the bytes do not depend on
+the number of workers.
 """
 
 from __future__ import annotations
@@ -25,6 +26,24 @@ import numpy as np
 
 from t2fpv_bench import __version__
 from t2fpv_bench.atomic import check_output_dir
+from t2fpv_bench.card.diagnostics import split_diagnostics
+from t2fpv_bench.card.split_card import split_card
+from t2fpv_bench.card.table2 import (
+    AMOTA_DIST,
+    COUNT_FIELDS,
+    IOU_MIN,
+    TRACK_SCORE_GRID,
+    amota_amotp,
+    summarize_detections,
+)
+from t2fpv_bench.card.tracking_eval import (
+    EVAL_WINDOWS,
+    MAX_DIST,
+    amota_group_counts,
+    group_counts,
+    group_detection_records,
+    summarize_counts,
+)
 from t2fpv_bench.dataset import balance
 from t2fpv_bench.dataset.assemble import (
     MIN_PIXELS,
@@ -35,8 +54,6 @@ from t2fpv_bench.dataset.assemble import (
     assemble_sim,
     concat_scenes,
 )
-from t2fpv_bench.dataset.card import split_card
-from t2fpv_bench.dataset.diagnostics import split_diagnostics
 from t2fpv_bench.dataset.format import (
     BUILDER_VERSION,
     FORMAT_VERSION,
@@ -49,22 +66,6 @@ from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.dataset.partial import PARTIAL_LOCK, clean_stale_partials, lock_partial
 from t2fpv_bench.dataset.plan import Content, SplitPlan, plan_splits
 from t2fpv_bench.dataset.pool import run_pool
-from t2fpv_bench.dataset.table2 import (
-    AMOTA_DIST,
-    IOU_MIN,
-    TRACK_SCORE_GRID,
-    amota_amotp,
-    summarize_detections,
-)
-from t2fpv_bench.dataset.tracking_eval import (
-    COUNT_FIELDS,
-    EVAL_WINDOWS,
-    MAX_DIST,
-    amota_group_counts,
-    group_counts,
-    group_detection_records,
-    summarize_counts,
-)
 from t2fpv_bench.dataset.windows import SEQ_LEN
 from t2fpv_bench.errors import DatasetError
 from t2fpv_bench.jsonio import jsonable
@@ -250,7 +251,7 @@ def build_params(source: str, params: Any, eval_windows: int = EVAL_WINDOWS,
                                 "ap_iou": IOU_MIN, "amota_dist": AMOTA_DIST,
                                 "amota_score_grid": list(TRACK_SCORE_GRID)}
         if kalman:
-            from t2fpv_bench.dataset.kalman_fit import NOISE_IMAGES
+            from t2fpv_bench.card.kalman_fit import NOISE_IMAGES
 
             out["kalman_noise"] = {"noise_images_per_split": NOISE_IMAGES,
                                    "estimated_from": "train", "folds": kalman}
@@ -291,7 +292,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     noise: dict[str, Any] = {}
     kalman: dict[str, Any] = {}
     if source == "sim":
-        from t2fpv_bench.dataset.kalman_fit import fold_noises
+        from t2fpv_bench.card.kalman_fit import fold_noises
 
         train = {p.fold: [contents[sha].traj for sha in p.contents] for p in plans
                  if p.split == "train"}

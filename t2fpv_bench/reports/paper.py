@@ -3,14 +3,14 @@
 Table III (minADE / minFDE in metres, 5-fold average) and Table II (detection and tracking
 quality on the test folds) as listed in docs/reference.md ("The paper's Table III ...",
 "Detection and tracking quality ..."); Table IV lives with the dataset card
-(:data:`t2fpv_bench.dataset.card.PAPER_TABLE_IV`).
+(:data:`t2fpv_bench.card.split_card.PAPER_TABLE_IV`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from t2fpv_bench.dataset.card import PAPER_TABLE_II as _CARD_TABLE_II
+from t2fpv_bench.card.split_card import PAPER_TABLE_II as _CARD_TABLE_II
 
 #: Table III: ``(predictor, imputer, cofe) -> (min_ade, min_fde)``, 5-fold averages.
 PAPER_TABLE_III: dict[tuple[str, str, bool], tuple[float, float]] = {

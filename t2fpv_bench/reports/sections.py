@@ -250,7 +250,7 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None
 def card_tables(dataset: Any) -> list[Table]:
     """The dataset card: test-split statistics beside the paper's Table IV, detection and
     tracking quality beside Table II (blank for datasets built before Table II was measured)."""
-    from t2fpv_bench.dataset.card import PAPER_TABLE_IV
+    from t2fpv_bench.card.split_card import PAPER_TABLE_IV
 
     stats = dataset.stats
     t4 = Table(["fold", "egos", "paper egos", "detections", "paper dets", "det history error",

@@ -46,7 +46,6 @@ over many samples against the sample spread instead of the samples themselves.
 from t2fpv_bench.testing.batches import filled_history, make_batch
 from t2fpv_bench.testing.checks import CHECK_NAMES
 from t2fpv_bench.testing.kit import (
-    Check,
     CheckResult,
     builtin_plugins,
     check_corrector,
@@ -59,7 +58,7 @@ from t2fpv_bench.testing.kit import (
     parametrize_with_checks,
     run_checks,
 )
-from t2fpv_bench.testing.subject import ConformanceError
+from t2fpv_bench.testing.subject import Check, ConformanceError
 
 __all__ = ["CHECK_NAMES", "Check", "CheckResult", "ConformanceError", "builtin_plugins",
            "check_corrector", "check_imputer", "check_plugin", "check_predictor",

@@ -17,6 +17,7 @@ from t2fpv_bench.testing.subject import (
     _BATCH_FIELDS,
     ABSOLUTE_RADIUS_M,
     LAYOUT_ATOL,
+    Check,
     ConformanceError,
     _config_equal,
     _declared,
@@ -322,20 +323,13 @@ CHECK_NAMES: dict[str, tuple[str, ...]] = {k: tuple(n for n, _ in v) for k, v in
 def _public(check_name: str, func: Callable[..., None]) -> Callable[..., None]:
     def check(plugin: Any, kind: str | None = None, name: str | None = None) -> None:
         kind = kind or _declared_kind(plugin)
-        Check_ = _check_class()
-        Check_(check_name, kind, name or check_name,
-               lambda: func(_Subject.factory(plugin)(), kind, name))()
+        Check(check_name, kind, name or check_name,
+              lambda: func(_Subject.factory(plugin)(), kind, name))()
 
     check.__name__ = check.__qualname__ = f"check_{check_name}"
     check.__doc__ = (f"Run the ``{check_name}`` conformance check on ``plugin`` (a class or an "
                      "instance); raise ConformanceError when it fails.")
     return check
-
-
-def _check_class() -> type:
-    from t2fpv_bench.testing.kit import Check
-
-    return Check
 
 
 #: The public single-check functions, ``check_<name>(plugin, kind=None, name=None)``.

@@ -2,52 +2,19 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from t2fpv_bench.batch import GroundTruthUnavailable
 from t2fpv_bench.testing.checks import _CHECKS, CHECK_NAMES
 from t2fpv_bench.testing.subject import (
+    Check,
     ConformanceError,
     _bind,
     _declared_kind,
-    _needs_gt_message,
     _plugin_label,
     _Subject,
 )
-
-
-@dataclass(frozen=True)
-class Check:
-    """One conformance check bound to one plugin; call it to run it."""
-
-    name: str
-    kind: str
-    plugin: str
-    func: Callable[[], None]
-    #: Why the plugin is known to fail this check (its ``expected_failed_checks``), or None.
-    expected_failure: str | None = None
-
-    @property
-    def id(self) -> str:
-        """A pytest-friendly id, ``<plugin>-<check>``."""
-        return f"{self.plugin}-{self.name}"
-
-    def __call__(self) -> None:
-        try:
-            self.func()
-        except ConformanceError:
-            raise
-        except GroundTruthUnavailable as exc:
-            raise ConformanceError(self.name, _needs_gt_message(exc)) from exc
-        except Exception as exc:  # noqa: BLE001 - any crash is a failed check
-            raise ConformanceError(
-                self.name, f"the plugin raised {type(exc).__name__}: {exc}"
-            ) from exc
-
-    def __repr__(self) -> str:
-        return f"Check({self.id})"
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ def test_render_writes_png_and_json(raw_dir: Path, tmp_path: Path, case, capsys)
     assert summary["ego"] == ego and summary["frame"] == frame
     assert summary["file"] == FILE
     # the tracks use the noise the dataset uses for this file: fold zara1's train split estimate
-    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+    from t2fpv_bench.card.kalman_fit import read_fold_noise
     from t2fpv_bench.perception import PerceptionParams
 
     _, record = read_fold_noise(raw_dir, "zara1", PerceptionParams(), 0)

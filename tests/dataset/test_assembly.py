@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from t2fpv_bench.card.split_card import split_card
 from t2fpv_bench.dataset.assemble import (
     assemble_bev,
     assemble_sim,
@@ -13,7 +14,6 @@ from t2fpv_bench.dataset.assemble import (
     gt_candidates,
     match_tracks,
 )
-from t2fpv_bench.dataset.card import split_card
 from t2fpv_bench.raw import RawTrajectories
 
 T = 21  # frames; windows can start at rows 0 and 1

@@ -336,7 +336,7 @@ def test_format_1_datasets_still_open_and_verify(bev, tmp_path, capsys):
 def test_kalman_noise_is_estimated_per_fold_from_its_train_split(tiny_raw, sim_pair, tmp_path):
     import shutil
 
-    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+    from t2fpv_bench.card.kalman_fit import read_fold_noise
     from t2fpv_bench.perception.params import PerceptionParams
 
     manifest = json.loads((sim_pair[0] / "manifest.json").read_text())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from t2fpv_bench.dataset.diagnostics import split_diagnostics
+from t2fpv_bench.card.diagnostics import split_diagnostics
 from t2fpv_bench.raw import RawTrajectories
 
 

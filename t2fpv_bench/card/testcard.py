@@ -3,8 +3,8 @@
 :func:`test_split_cards` perceives and assembles every window of the test files of the given
 folds exactly as :func:`~t2fpv_bench.dataset.build.build_dataset` does (the same windows, the
 same perception keys, so the same rows), and returns per fold the Table IV statistics
-(:func:`~t2fpv_bench.dataset.card.split_card`) and the error diagnostics
-(:func:`~t2fpv_bench.dataset.diagnostics.split_diagnostics`).
+(:func:`~t2fpv_bench.card.split_card.split_card`) and the error diagnostics
+(:func:`~t2fpv_bench.card.diagnostics.split_diagnostics`).
 """
 
 from __future__ import annotations
@@ -16,21 +16,25 @@ from typing import Any
 
 import numpy as np
 
-from t2fpv_bench.dataset.assemble import Scenes, assemble_bev, assemble_sim, concat_scenes
-from t2fpv_bench.dataset.card import split_card
-from t2fpv_bench.dataset.diagnostics import split_diagnostics
-from t2fpv_bench.dataset.format import LADDER
-from t2fpv_bench.dataset.kalman_fit import describe_noise
-from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
-from t2fpv_bench.dataset.table2 import TRACK_SCORE_GRID, amota_amotp, summarize_detections
-from t2fpv_bench.dataset.tracking_eval import (
+from t2fpv_bench.card.diagnostics import split_diagnostics
+from t2fpv_bench.card.kalman_fit import describe_noise
+from t2fpv_bench.card.split_card import split_card
+from t2fpv_bench.card.table2 import (
     COUNT_FIELDS,
+    TRACK_SCORE_GRID,
+    amota_amotp,
+    summarize_detections,
+)
+from t2fpv_bench.card.tracking_eval import (
     EVAL_WINDOWS,
     amota_group_counts,
     group_counts,
     group_detection_records,
     summarize_counts,
 )
+from t2fpv_bench.dataset.assemble import Scenes, assemble_bev, assemble_sim, concat_scenes
+from t2fpv_bench.dataset.format import LADDER
+from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
 from t2fpv_bench.dataset.windows import ego_windows
 from t2fpv_bench.raw import FOLDS, RawTrajectories, read_split_file, split_files
 
@@ -60,7 +64,7 @@ def test_split_arrays(raw_dir: str | os.PathLike[str], fold: str, params: Any, s
     """Return the arrays of one fold's test split (the dataset format's names, without
     ``raw_files``' dtype checks), the raw tables of its files and the rows' ``own_points``
     (:class:`~t2fpv_bench.dataset.assemble.Scenes`); ``noise`` is the fold's
-    Kalman noise (:func:`~t2fpv_bench.dataset.kalman_fit.read_fold_noise`; None: the fixed
+    Kalman noise (:func:`~t2fpv_bench.card.kalman_fit.read_fold_noise`; None: the fixed
     noise of ``params``)."""
     raw_dir = Path(raw_dir)
     trajs, jobs, file_of = [], [], []
@@ -125,7 +129,7 @@ def test_split_cards(raw_dir: str | os.PathLike[str], params: Any, seed: int = 0
                      source: str = "sim", table2: bool = True) -> dict[str, dict[str, Any]]:
     """Return per fold the test split's card and diagnostics (see the module docstring), and
     with ``table2`` (``sim``) the Table II metrics of :func:`table2_stats`."""
-    from t2fpv_bench.dataset.kalman_fit import read_fold_noise
+    from t2fpv_bench.card.kalman_fit import read_fold_noise
 
     out = {}
     for fold in folds:
@@ -154,7 +158,7 @@ def _hi(v: Any) -> str:
 
 def format_cards(cards: dict[str, dict[str, Any]]) -> str:
     """Return the cards as text lines, the paper's Tables II and IV in brackets."""
-    from t2fpv_bench.dataset.card import PAPER_TABLE_II, PAPER_TABLE_IV
+    from t2fpv_bench.card.split_card import PAPER_TABLE_II, PAPER_TABLE_IV
 
     lines = []
     for fold, c in cards.items():
@@ -183,7 +187,7 @@ def format_cards(cards: dict[str, dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m t2fpv_bench.dataset.testcard [--params JSON] [--folds a,b] [--seed N]
+    """``python -m t2fpv_bench.card.testcard [--params JSON] [--folds a,b] [--seed N]
     [--source RUNG] [--out FILE]``: print (and save as JSON) the test-split cards."""
     import argparse
     import dataclasses
@@ -194,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     from t2fpv_bench.perception.params import PerceptionParams
     from t2fpv_bench.raw import resolve_raw_dir
 
-    ap = argparse.ArgumentParser(prog="python -m t2fpv_bench.dataset.testcard")
+    ap = argparse.ArgumentParser(prog="python -m t2fpv_bench.card.testcard")
     ap.add_argument("--params", default="{}", help="JSON object of PerceptionParams overrides")
     ap.add_argument("--folds", default=",".join(FOLDS))
     ap.add_argument("--seed", type=int, default=0)

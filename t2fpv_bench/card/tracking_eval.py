@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from t2fpv_bench.batch import OBS_LEN
+from t2fpv_bench.card.table2 import AMOTA_DIST, COUNT_FIELDS, TRACK_SCORE_GRID, detection_records
 from t2fpv_bench.dataset.assemble import MIN_PIXELS
 from t2fpv_bench.raw import RawTrajectories
 
@@ -20,9 +21,6 @@ from t2fpv_bench.raw import RawTrajectories
 MAX_DIST = 1.0
 #: Windows evaluated per fold and split (evenly spaced over its scenes; all when fewer).
 EVAL_WINDOWS = 200
-#: The count vector of one window.
-COUNT_FIELDS = ("num_objects", "num_matches", "num_switches", "num_false_positives",
-                "num_misses", "dist_sum", "idtp", "idfp", "idfn")
 _METRICS = ["num_objects", "num_matches", "num_switches", "num_false_positives", "num_misses",
             "motp", "idtp", "idfp", "idfn"]
 
@@ -30,8 +28,9 @@ _METRICS = ["num_objects", "num_matches", "num_switches", "num_false_positives",
 def group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
                  groups: list[np.ndarray], min_pixels: int = MIN_PIXELS,
                  max_dist: float = MAX_DIST, identity: bool = True) -> np.ndarray:
-    """Return float64 [len(groups), 9] motmetrics counts (:data:`COUNT_FIELDS`), one row per
-    group of windows (indices into ``windows``) from the perception output ``perc``.
+    """Return float64 [len(groups), 9] motmetrics counts
+    (:data:`~t2fpv_bench.card.table2.COUNT_FIELDS`), one row per group of windows (indices into
+    ``windows``) from the perception output ``perc``.
 
     The windows of a group are scored as one motmetrics sequence in which every window has its
     own frames and its own object and hypothesis ids, so nothing carries over between windows
@@ -136,8 +135,6 @@ def amota_group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
     """Return float64 [len(groups), len(TRACK_SCORE_GRID), 9] counts of each group with the
     tracks of confidence >= each threshold, matched within the AMOTA gate (2 m); the IDF1
     counts (unused by AMOTA) are 0."""
-    from t2fpv_bench.dataset.table2 import AMOTA_DIST, TRACK_SCORE_GRID
-
     out = np.zeros((len(groups), len(TRACK_SCORE_GRID), len(COUNT_FIELDS)))
     for j, thr in enumerate(TRACK_SCORE_GRID):
         out[:, j] = group_counts(traj, windows, _score_filtered(perc, thr), groups,
@@ -148,9 +145,8 @@ def amota_group_counts(traj: RawTrajectories, windows: np.ndarray, perc: object,
 def group_detection_records(traj: RawTrajectories, windows: np.ndarray,
                             groups: list[np.ndarray], params: object,
                             seed: int) -> list[dict[str, np.ndarray]]:
-    """Per group, the detection records (:func:`~t2fpv_bench.dataset.table2.detection_records`)
+    """Per group, the detection records (:func:`~t2fpv_bench.card.table2.detection_records`)
     of the distinct images of its windows' observed frames."""
-    from t2fpv_bench.dataset.table2 import detection_records
     from t2fpv_bench.perception import perceive_images, scene_headings
 
     out = []

@@ -39,6 +39,10 @@ AMOTA_DIST = 2.0
 RECALL_TARGETS = np.linspace(0.1, 1.0, 40)
 #: Track-score thresholds at which the tracking counts are taken.
 TRACK_SCORE_GRID = (0.0, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98)
+#: The CLEAR MOT / IDF1 count vector of a window (the tracker evaluation's output,
+#: :mod:`~t2fpv_bench.card.tracking_eval`, and :func:`amota_amotp`'s input).
+COUNT_FIELDS = ("num_objects", "num_matches", "num_switches", "num_false_positives",
+                "num_misses", "dist_sum", "idtp", "idfp", "idfn")
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -99,10 +103,8 @@ def average_precision(score: np.ndarray, tp: np.ndarray, n_gt: int) -> float:
 
 def amota_amotp(counts: np.ndarray) -> tuple[float, float]:
     """AMOTA and AMOTP from tracking counts float64 [len(TRACK_SCORE_GRID), 9] (the fields of
-    :data:`~t2fpv_bench.dataset.tracking_eval.COUNT_FIELDS`, summed over windows, taken with
-    the :data:`AMOTA_DIST` gate at each score threshold)."""
-    from t2fpv_bench.dataset.tracking_eval import COUNT_FIELDS
-
+    :data:`COUNT_FIELDS`, summed over windows, taken with the :data:`AMOTA_DIST` gate at each
+    score threshold)."""
     c = {k: np.asarray(counts, np.float64)[:, i] for i, k in enumerate(COUNT_FIELDS)}
     n_obj = c["num_objects"][0]
     if n_obj <= 0:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from t2fpv_bench.dataset.table2 import (
+from t2fpv_bench.card.table2 import (
+    COUNT_FIELDS,
     RECALL_TARGETS,
     TRACK_SCORE_GRID,
     amota_amotp,
@@ -13,7 +14,6 @@ from t2fpv_bench.dataset.table2 import (
     box_iou,
     match_image,
 )
-from t2fpv_bench.dataset.tracking_eval import COUNT_FIELDS
 
 
 def test_box_iou_known_values() -> None:

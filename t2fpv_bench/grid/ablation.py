@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from t2fpv_bench.card.tracking_eval import EVAL_WINDOWS
 from t2fpv_bench.constants import K
 from t2fpv_bench.dataset.format import LADDER, RUNG_ADDS
-from t2fpv_bench.dataset.tracking_eval import EVAL_WINDOWS
 from t2fpv_bench.errors import BenchError, DatasetError, PluginError
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.tables import Table

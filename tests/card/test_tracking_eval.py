@@ -7,7 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from t2fpv_bench.dataset.tracking_eval import COUNT_FIELDS, summarize_counts, window_counts
+from t2fpv_bench.card.table2 import COUNT_FIELDS
+from t2fpv_bench.card.tracking_eval import summarize_counts, window_counts
 from t2fpv_bench.raw import RawTrajectories
 
 
@@ -66,7 +67,7 @@ def test_group_counts_equal_sum_of_window_counts():
         trk_xy=np.stack([w0, w1a, w1b]),
     )
     windows = np.array([[0, 0], [0, 1]])
-    from t2fpv_bench.dataset.tracking_eval import group_counts
+    from t2fpv_bench.card.tracking_eval import group_counts
 
     single = window_counts(traj, windows, perc, np.array([0, 1]))
     grouped = group_counts(traj, windows, perc, [np.array([0, 1])])

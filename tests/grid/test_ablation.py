@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from t2fpv_bench import ablation
 from t2fpv_bench.dataset import Dataset, verify_dataset
 from t2fpv_bench.dataset.format import LADDER
 from t2fpv_bench.errors import BenchError, DatasetError
 from t2fpv_bench.evaluation import evaluate, predict
+from t2fpv_bench.grid import ablation
 
 FOLDS = ["eth", "zara1"]
 
@@ -146,7 +146,7 @@ def test_common_rows():
 
 @pytest.mark.parametrize("rung", ["fov", "detector"])
 def test_testcard_perceives_a_rung_as_the_build_does(ladder, rung):
-    from t2fpv_bench.dataset.testcard import test_split_arrays
+    from t2fpv_bench.card.testcard import test_split_arrays
     from t2fpv_bench.perception.params import PerceptionParams
 
     raw, out, _ = ladder
