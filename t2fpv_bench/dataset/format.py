@@ -15,7 +15,7 @@ READ_FORMAT_VERSIONS = (1, 2)
 #: data.  Builder 1 recorded the package version ("0.1.0") instead; 2: perception v2 (scored
 #: detector, body heights); 3: the tracker's Kalman noise estimated per fold from its train split;
 #: 4: less depth noise by default (``depth_pair_sigma`` 0.05, ``depth_jitter_rel`` 0.04, was 0.10
-#: and 0.07; docs/perception.md, "Builder 4").
+#: and 0.07; docs/perception-history.md, "Builder 4").
 BUILDER_VERSION = 4
 MANIFEST = "manifest.json"
 #: The manifest's ``source`` values in ablation-ladder order, each rung adding one perception

@@ -33,7 +33,8 @@ class PerceptionParams:
 
     Calibration.  Camera values are the paper's (section IV-A), body values plain human sizes.
     The detector and tracker values are one global set for all folds; how they were chosen
-    and every measured figure, with the command that produced it, is in ``docs/perception.md``.
+    and every measured figure, with the command that produced it, is in
+    ``docs/perception-history.md`` (the current figures: ``docs/perception.md``).
 
     Camera (paper section IV-A: 18 mm lens on a 36x24 mm sensor, 640x480, zero lens shift,
     mounted 1.6 m above the pedestrian's base, looking along the direction of travel):
