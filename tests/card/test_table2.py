@@ -70,3 +70,19 @@ def test_amota_amotp_perfect_and_half_recall() -> None:
     assert amota_amotp(noisy)[0] == pytest.approx(1.0)
     only_noisy = np.array([_counts(100, 100, 0, 50, 0.3)] * n)
     assert amota_amotp(only_noisy)[0] < 0.7
+
+
+def test_iou_of_exactly_one_half_is_a_true_positive_and_just_below_is_not() -> None:
+    gt = np.array([[0.0, 0.0, 10.0, 20.0]])  # area 200
+    half = np.array([[0.0, 0.0, 10.0, 10.0]])  # inside it, area 100: IoU exactly 0.5
+    below = np.array([[0.0, 0.0, 10.0, 9.9]])  # IoU 0.495
+    assert box_iou(half, gt)[0, 0] == 0.5
+    one = np.array([1.0])
+    np.testing.assert_array_equal(match_image(half, one, gt, np.array([False])), [1])
+    np.testing.assert_array_equal(match_image(below, one, gt, np.array([False])), [0])
+    # the same boundary decides whether a box on an ignore region is ignored
+    np.testing.assert_array_equal(match_image(half, one, gt, np.array([True])), [-1])
+    np.testing.assert_array_equal(match_image(below, one, gt, np.array([True])), [0])
+    # AP of the split: the half-overlapping box finds the GT (AP 1), the other does not (AP 0)
+    assert average_precision(one, match_image(half, one, gt, np.array([False])), 1) == 1.0
+    assert average_precision(one, match_image(below, one, gt, np.array([False])), 1) == 0.0

@@ -74,3 +74,34 @@ def test_group_counts_equal_sum_of_window_counts():
     np.testing.assert_allclose(grouped[0], single.sum(axis=0))
     c = dict(zip(COUNT_FIELDS, grouped[0], strict=True))
     assert c["num_switches"] == 1 and c["num_objects"] == 16
+
+
+def test_amota_counts_match_within_the_2_m_gate_per_score_threshold() -> None:
+    from t2fpv_bench.card.table2 import TRACK_SCORE_GRID
+    from t2fpv_bench.card.tracking_eval import amota_group_counts
+
+    t = np.arange(20, dtype=float)
+    xy = np.full((20, 3, 2), np.nan)
+    xy[:, 0] = np.stack([t, np.full(20, -5.0)], 1)  # ego
+    xy[:, 1] = np.stack([t, np.zeros(20)], 1)  # GT 1
+    xy[:, 2] = np.stack([t, np.full(20, 10.0)], 1)  # GT 2
+    traj = RawTrajectories("a/b.txt", "0" * 64, np.arange(20) * 10, np.array([1, 2, 3]), xy)
+    perc = SimpleNamespace(
+        vis_window=np.array([0, 0, 0]), vis_ped=np.array([0, 1, 2]),
+        vis_pixels=np.full((3, 8), 500, np.int32),  # the ego too: it must not count
+        trk_window=np.array([0, 0]), trk_id=np.array([7, 8]),
+        # track 7 1.5 m beside GT 1 (inside 2 m, outside 1 m), score 0.5;
+        # track 8 2.5 m beside GT 2 (outside 2 m), score 0.9
+        trk_xy=np.stack([xy[:8, 1] + [0.0, 1.5], xy[:8, 2] + [0.0, 2.5]]),
+        trk_score=np.array([0.5, 0.9]),
+    )
+    counts = amota_group_counts(traj, np.array([[0, 0]]), perc, [np.array([0])])
+    assert counts.shape == (1, len(TRACK_SCORE_GRID), len(COUNT_FIELDS))
+    expected = []
+    for thr in TRACK_SCORE_GRID:
+        with7, with8 = thr <= 0.5, thr <= 0.9
+        matches = 8 if with7 else 0
+        expected.append({"num_objects": 16, "num_matches": matches, "num_switches": 0,
+                         "num_false_positives": 8 * with8, "num_misses": 16 - matches,
+                         "dist_sum": 1.5 * matches, "idtp": 0, "idfp": 0, "idfn": 0})
+    np.testing.assert_allclose(counts[0], [[e[k] for k in COUNT_FIELDS] for e in expected])
