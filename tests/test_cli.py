@@ -43,3 +43,24 @@ def test_open_stdout_is_untouched(tiny_ds: Path) -> None:
     done = subprocess.run([sys.executable, "-m", "t2fpv_bench", "stats", str(tiny_ds), "--json"],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stderr == "" and done.stdout.startswith("{")
+
+
+def test_building_the_parser_imports_no_torch() -> None:
+    # every command, --help included, builds the whole parser: it must not pay torch's import
+    code = ("import sys; from t2fpv_bench.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('torch', 'matplotlib', 'motmetrics', 'ray') "
+            "if m in sys.modules))")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def test_grid_choices_are_the_grids_own() -> None:
+    from t2fpv_bench.commands import grid as command
+    from t2fpv_bench.grid.executors import EXECUTORS
+    from t2fpv_bench.grid.plan import COFE_SETTINGS
+
+    assert command.COFE_CHOICES == tuple(COFE_SETTINGS)
+    assert command.EXECUTOR_CHOICES == tuple(EXECUTORS)

@@ -10,6 +10,13 @@ from pathlib import Path
 from t2fpv_bench.commands import add_folds_argument, add_output_arguments
 from t2fpv_bench.training.profiles import PROFILES
 
+#: The choices of ``--cofe`` and ``--executor``: the keys of
+#: :data:`t2fpv_bench.grid.plan.COFE_SETTINGS` and :data:`t2fpv_bench.grid.executors.EXECUTORS`,
+#: spelled out so that registering the command (every ``t2fpv-bench`` call, ``--help``
+#: included) does not import the grid and, through it, torch (tests/test_cli.py pins both).
+COFE_CHOICES = ("off", "on", "both")
+EXECUTOR_CHOICES = ("local", "ray")
+
 
 def _names(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
@@ -29,9 +36,6 @@ def _seeds(text: str) -> list[int]:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``grid``."""
-    from t2fpv_bench.grid.executors import EXECUTORS
-    from t2fpv_bench.grid.plan import COFE_SETTINGS
-
     p = sub.add_parser(
         "grid",
         help="run every imputer x predictor x CoFE x seed combination (the paper's Table III)",
@@ -47,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "linear,smooth,naomi)")
     p.add_argument("--predictors", type=_names, required=True, metavar="NAMES",
                    help="comma-separated predictor names (e.g. vrnn,avrnn,sgnet)")
-    p.add_argument("--cofe", choices=tuple(COFE_SETTINGS), default="both",
+    p.add_argument("--cofe", choices=COFE_CHOICES, default="both",
                    help="runs without CoFE (off), with it (on) or both (default both)")
     p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
                    help="CoFE training mode (default: CoFE's own, faithful)")
@@ -56,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=_seeds, default=[1], metavar="N,N",
                    help="comma-separated seeds (default 1)")
     add_folds_argument(p, "all five")
-    p.add_argument("--executor", choices=EXECUTORS, default="local",
+    p.add_argument("--executor", choices=EXECUTOR_CHOICES, default="local",
                    help="local: a process pool on this machine (default); ray: a Ray cluster")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (default: start a local Ray instance)")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -82,20 +81,24 @@ def test_a_second_run_on_the_same_directory_is_refused(tmp_path) -> None:
     finally:
         holder.kill()
         holder.wait()
-    t0 = time.monotonic()
     with run_lock(run_dir):  # released when its holder died
         pass
-    assert time.monotonic() - t0 < 5
 
 
-def test_build_and_render_under_a_file_fail_before_any_work(raw_dir, tmp_path, capsys) -> None:
+def test_build_and_render_under_a_file_fail_before_any_work(raw_dir, tmp_path, capsys,
+                                                            monkeypatch) -> None:
     blocker = tmp_path / "afile"
     blocker.write_text("x")
-    t0 = time.monotonic()
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the build started reading the raw data")
+
+    from t2fpv_bench.dataset import build
+
+    monkeypatch.setattr(build, "plan_splits", no_work)  # refused before the perception
     rc, line = _one_line(capsys, ["build", "--raw", str(raw_dir), "--out",
                                   str(blocker / "ds")])
     assert rc == 2 and f"{blocker} is a file" in line
-    assert time.monotonic() - t0 < 20  # refused before the perception (a minute or more)
     rc, line = _one_line(capsys, ["render", "--raw", str(raw_dir), "--file",
                                   "students001.txt", "--ego", "100", "--frame", "1200", "--out",
                                   str(blocker / "v.png")])

@@ -64,31 +64,32 @@ def _alive(pid: int) -> bool:
 def test_ctrl_c_stops_the_pool_at_once(tiny_raw, tmp_path, group) -> None:
     pids = tmp_path / "pids.txt"
     out = tmp_path / "parent" / "ds"
+    # every unit sleeps an hour: a pool that waited for its running units would never end,
+    # so ending at all (the timeout below only guards against that hang) means at once
     proc = subprocess.Popen([sys.executable, "-c", _SLOW_BUILD, str(tiny_raw), str(out)],
-                            cwd=REPO, env=_env(T2FPV_TEST_PIDS=str(pids)), text=True,
+                            cwd=REPO, env=_env(T2FPV_TEST_PIDS=str(pids),
+                                               T2FPV_TEST_SLEEP="3600"), text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True, preexec_fn=support.default_sigint)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (
+        deadline = time.monotonic() + 600  # a guard against a hang, not a time limit
+        while time.monotonic() < deadline and proc.poll() is None and (
                 not pids.exists() or len(pids.read_text().split()) < 2):
             time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()[1]
         workers = [int(p) for p in pids.read_text().split()]
         assert len(workers) == 2 and all(_alive(p) for p in workers)
-        t0 = time.monotonic()
         if group:  # what a terminal's Ctrl-C does: SIGINT to every process of the group
             os.killpg(proc.pid, signal.SIGINT)
         else:
             os.kill(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-        elapsed = time.monotonic() - t0
+        _, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode == 130 and err.splitlines()[-1] == "t2fpv-bench: interrupted"
     assert "Traceback" not in err
-    assert elapsed < 5, f"took {elapsed:.1f} s to stop"
     assert not [p for p in workers if _alive(p)]
     assert len(pids.read_text().split()) == 2  # no further unit was started
     assert not out.exists() and not (out.parent.exists() and any(out.parent.iterdir()))
