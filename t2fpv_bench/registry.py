@@ -374,7 +374,8 @@ def _unknown_message(kind: str, name: str, names: list[str]) -> str:
         elsewhere = [k for k in KINDS if k != kind and name in available(k)]
         if elsewhere:
             msg += f" ({name!r} is {_article(elsewhere[0])} {elsewhere[0]} plugin)"
-    msg += f" available: {', '.join(names) if names else '(none)'}"
+    sep = " " if msg.endswith("?") else "; "  # after a question, a new clause; else a "; "
+    msg += f"{sep}available: {', '.join(names) if names else '(none)'}"
     if autoload_disabled():
         msg += f" (third-party plugins are off: {DISABLE_AUTOLOAD_ENV} is set)"
     return msg

@@ -224,3 +224,14 @@ def test_entry_points_without_distribution(monkeypatch) -> None:
     # the autoload switch treats an entry point of unknown origin as third-party
     monkeypatch.setenv(registry.DISABLE_AUTOLOAD_ENV, "1")
     assert "bare" not in registry.available("predictor")
+
+
+def test_unknown_name_without_a_close_one_lists_the_available_after_a_separator() -> None:
+    names = registry.available("predictor")
+    with pytest.raises(PluginError) as info:
+        registry.load_plugin("predictor", "nosuch")
+    assert str(info.value).startswith(
+        f"unknown predictor plugin 'nosuch'; available: {', '.join(sorted(names))}")
+    with pytest.raises(PluginError) as info:
+        registry.load_plugin("imputer", "lnear")
+    assert "did you mean 'linear'? available: " in str(info.value)
