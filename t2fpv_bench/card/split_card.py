@@ -57,26 +57,50 @@ def split_card(arrays: Mapping[str, np.ndarray]) -> dict[str, float | int | None
     }
 
 
-#: Columns of the card (all sources) and the tracking/Table II columns (``sim`` only).
-CARD_COLUMNS = ("num_ego", "num_dets", "dets_per_ego", "det_hist_ade", "fpv_error_rate")
-TRACKING_COLUMNS = ("mota", "motp", "idf1", "id_switches", "ap_2d", "ap_bev", "amota", "amotp",
-                    "wrong_identity_share", "wrong_source_share")
+#: The card's columns (every source) and the tracking / Table II columns (``sim`` only), as
+#: (stats key, column header).
+CARD_COLUMNS = (("num_ego", "egos"), ("num_dets", "dets"), ("dets_per_ego", "dets/ego"),
+                ("det_hist_ade", "det ADE (m)"), ("fpv_error_rate", "FPV rate"))
+TRACKING_COLUMNS = (("mota", "MOTA"), ("motp", "MOTP (m)"), ("idf1", "IDF1"),
+                    ("id_switches", "ID sw"), ("ap_2d", "AP_2D"), ("ap_bev", "AP_BEV"),
+                    ("amota", "AMOTA"), ("amotp", "AMOTP (m)"),
+                    ("wrong_identity_share", "wrong id"), ("wrong_source_share", "wrong src"))
 
 
-def card_table(stats: dict, source: str) -> Table:
-    """The dataset card per fold and split, the paper's Tables IV and II under each test row."""
+def card_tables(stats: dict, source: str, tracking: dict | None = None) -> list[Table]:
+    """The dataset card per fold and split, the paper's Table IV under each test row; for
+    ``sim`` also the tracking and detection quality, the paper's Table II under each test row.
+    ``tracking`` is the manifest's ``params.tracking_eval`` (for the notes)."""
     from t2fpv_bench.raw import FOLDS, SPLITS
 
-    cols = list(CARD_COLUMNS) + (list(TRACKING_COLUMNS) if source == "sim" else [])
-    table = Table(["fold", "split", *cols], align=["l", "l"] + ["r"] * len(cols))
+    card = Table(["fold", "split", *(h for _, h in CARD_COLUMNS)],
+                 title="dataset card (paper Table IV; 'paper' rows: the paper's test splits)",
+                 notes=["det ADE: mean distance between the linearly filled detection history "
+                        "and the GT history;", "FPV rate: share of missing detection history "
+                        "points"],
+                 align=["l", "l"] + ["r"] * len(CARD_COLUMNS))
+    tr = tracking or {}
+    quality = Table(
+        ["fold", "split", *(h for _, h in TRACKING_COLUMNS)],
+        title=f"tracking and detection quality (paper Table II), on <= "
+        f"{tr.get('windows_per_split', '?')} evenly spaced windows per split",
+        notes=[f"MOTA, MOTP, IDF1, ID sw: the tracker against the visible GT (match within "
+               f"{tr.get('max_dist', '?')} m);",
+               f"AP_2D, AP_BEV: %, IoU {tr.get('ap_iou', '?')}, visible GT; AMOTA, AMOTP: "
+               f"nuScenes, {tr.get('amota_dist', '?')} m gate;",
+               "wrong id: share of detection rows mostly nearer another pedestrian's GT;",
+               "wrong src: share of rows whose track is mostly not the matched pedestrian's "
+               "own detections"],
+        align=["l", "l"] + ["r"] * len(TRACKING_COLUMNS))
     for fold in FOLDS:
         for split in SPLITS:
             s = stats.get(fold, {}).get(split, {})
-            table.add(fold, split, *[s.get(c) for c in cols])
+            card.add(fold, split, *[s.get(k) for k, _ in CARD_COLUMNS])
+            quality.add(fold, split, *[s.get(k) for k, _ in TRACKING_COLUMNS])
             if split == "test":
-                paper = PAPER_TABLE_IV[fold]
-                table.add("", "paper", int(paper["num_ego"]), int(paper["num_dets"]),
-                          paper["num_dets"] / paper["num_ego"], paper["det_hist_ade"],
-                          paper["fpv_error_rate"],
-                          *[PAPER_TABLE_II[fold].get(c, "") for c in cols[len(CARD_COLUMNS):]])
-    return table
+                iv, ii = PAPER_TABLE_IV[fold], PAPER_TABLE_II[fold]
+                card.add("", "paper", int(iv["num_ego"]), int(iv["num_dets"]),
+                         iv["num_dets"] / iv["num_ego"], iv["det_hist_ade"],
+                         iv["fpv_error_rate"])
+                quality.add("", "paper", *[ii.get(k, "") for k, _ in TRACKING_COLUMNS])
+    return [card, quality] if source == "sim" else [card]

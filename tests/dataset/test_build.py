@@ -241,7 +241,7 @@ def test_cli_sim_tracking_windows_option(tiny_raw, tmp_path, capsys):
         for split in SPLITS:
             assert ds.stats[fold][split]["tracking_eval_windows"] <= 2
     assert main(["stats", str(out)]) == 0
-    assert "mota" in capsys.readouterr().out
+    assert "MOTA" in capsys.readouterr().out
 
 
 def _crlf_variant(src: Path, dst: Path) -> Path:
@@ -380,4 +380,4 @@ def test_stats_shows_the_kalman_noise(sim_pair, capsys):
     assert out["kalman_noise"] == manifest["params"]["kalman_noise"]
     assert main(["stats", str(sim_pair[0])]) == 0
     text = capsys.readouterr().out
-    assert "Kalman noise estimated per fold from its train split: eth R sd" in text
+    assert "Kalman noise, estimated per fold from its train split:\n  eth    R sd" in text
