@@ -206,17 +206,13 @@ def evaluation_table(result: dict[str, Any]) -> tuple[Table, Table]:
                  s["det_min_fde"])
     if result["average"] is not None and not result["all_folds"]:
         main.notes.append(f"(average over {len(result['folds'])} folds, not all {len(FOLDS)})")
-    labels = [s[0] for s in SLICES]
-    cols = ["fold"]
-    for lab in labels:
-        cols += [f"{lab} n", f"{lab} ADE", f"{lab} FDE"]
-    slices = Table(cols, title="by fraction of missing history points: count, minADE, minFDE")
+    slices = Table(["fold", "missing history", "agents", "minADE", "minFDE"],
+                   title="by the share of an agent's 8 history points that are missing "
+                   "(egos: none)", align=["l", "l", "r", "r", "r"])
     for name, s in rows:
-        cells: list[Any] = [name]
-        for lab in labels:
-            c = s["slices"][lab]
-            cells += [c["count"], c["min_ade"], c["min_fde"]]
-        slices.add(*cells)
+        for i, (label, _, _) in enumerate(SLICES):
+            c = s["slices"][label]
+            slices.add(name if i == 0 else "", label, c["count"], c["min_ade"], c["min_fde"])
     return main, slices
 
 

@@ -288,3 +288,28 @@ def test_evaluate_refuses_any_k_but_20_in_a_subprocess(dataset: Path, tmp_path: 
     done = evaluate(ok)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["folds"]["eth"]["min_ade"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_slice_table_is_one_row_per_fold_and_slice_under_plain_headers() -> None:
+    from t2fpv_bench.evaluation import evaluation_table
+    from t2fpv_bench.metrics import SLICES
+
+    def summary(base: float) -> dict:
+        return {"num_agents": 10, "min_ade": base, "min_fde": 2 * base, "median_ade": base,
+                "median_fde": base, "ego_min_ade": base, "ego_min_fde": base,
+                "det_min_ade": base, "det_min_fde": base,
+                "slices": {lab: {"count": i + 1, "min_ade": base + i, "min_fde": base + 10 * i}
+                           for i, (lab, _, _) in enumerate(SLICES)}}
+
+    result = {"dataset": {"content_hash": "ab" * 32, "source": "sim"}, "predictions": "p.npz",
+              "split": "test", "k": 20, "folds": {"eth": summary(1.0), "hotel": summary(2.0)},
+              "average": summary(1.5), "all_folds": False}
+    _, slices = evaluation_table(result)
+    assert list(slices.columns) == ["fold", "missing history", "agents", "minADE", "minFDE"]
+    n = len(SLICES)
+    assert len(slices.rows) == 3 * n
+    assert [r[0] for r in slices.rows[:n]] == ["eth"] + [""] * (n - 1)
+    assert slices.rows[2 * n][0] == "average"
+    third = slices.rows[n + 2]  # hotel, the third slice
+    assert third == ["", SLICES[2][0], 3, 2.0 + 2, 2.0 + 20]
+    assert max(len(line) for line in slices.text().splitlines()) <= 80
