@@ -5,15 +5,18 @@ table3.tex (the paper's Table III layout, ours beside the paper's) into --out, a
 temporary directory renamed into place).  Entries are ranked by average minADE only against
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
-naming the file and field.  The ranking is also printed (--format, --json).
+naming the file and field.  An --out directory that already holds files is replaced only with
+--force.  The ranking is also printed (--format, --json).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from t2fpv_bench.commands import add_output_arguments
+from t2fpv_bench.errors import OutputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("submissions", nargs="?", default="submissions", metavar="DIR",
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the pages of an --out directory that already holds files")
     add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
@@ -33,8 +38,12 @@ def run(args: argparse.Namespace) -> int:
     from t2fpv_bench.reports.leaderboard import leaderboard_data, ranking_table, write_leaderboard
     from t2fpv_bench.reports.submissions import load_entries
 
-    groups = write_leaderboard(load_entries(args.submissions), args.out,
-                               source=args.submissions)
+    entries = load_entries(args.submissions)  # a bad entry is named before --out is looked at
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise OutputError(f"leaderboard directory {out} already holds files (pass --force to "
+                          "replace them)")
+    groups = write_leaderboard(entries, out, source=args.submissions)
     if args.json:
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
         return 0

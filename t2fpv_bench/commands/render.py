@@ -34,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ego", required=True, type=int, metavar="ID", help="ego pedestrian id")
     p.add_argument("--frame", required=True, type=int, metavar="F", help="frame id")
     p.add_argument("--out", required=True, metavar="PNG", help="output PNG file")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--seed", type=int, default=0, help="perception seed (default 0)")
     p.add_argument("--json", action="store_true",
                    help="print a JSON summary of what the ego sees")
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise BenchError(f"--out {out}: expected a .png file name")
     from t2fpv_bench.atomic import check_output_file
 
-    check_output_file(out, "--out", force=True)  # a picture may be replaced; checked up front
+    check_output_file(out, "--out", force=args.force)  # checked up front, before the render
     from t2fpv_bench.perception import PerceptionParams
     from t2fpv_bench.perception.figure import find_raw_file, locate, render_scene, write_png_atomic
     from t2fpv_bench.raw import FOLDS, read_split_file, resolve_raw_dir

@@ -29,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--title", help="page title")
     p.add_argument("--out", default="report.html", metavar="FILE",
                    help="output file (report.html)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
     add_output_arguments(p, json_help='print the summary as JSON')
     p.set_defaults(func=run)
 
@@ -38,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from t2fpv_bench.atomic import check_output_file
     from t2fpv_bench.reports.report import write_report
 
-    check_output_file(args.out, "report", force=True)
+    check_output_file(args.out, "report", force=args.force)
     dataset = None
     if args.dataset:
         from t2fpv_bench.dataset import Dataset

@@ -104,3 +104,43 @@ def test_build_and_render_under_a_file_fail_before_any_work(raw_dir, tmp_path, c
                                   str(blocker / "v.png")])
     assert rc == 2 and str(blocker) in line
     assert blocker.read_text() == "x"
+
+
+def test_report_and_render_refuse_an_existing_file_without_force(tmp_path, capsys) -> None:
+    """The same rule as predict, submit and build: nothing is replaced without --force (and
+    the refusal comes before any work: the run and raw directories here do not exist)."""
+    page, png = tmp_path / "report.html", tmp_path / "view.png"
+    page.write_text("keep me")
+    png.write_bytes(b"keep me")
+    rc, line = _one_line(capsys, ["report", str(tmp_path / "no-run"), "--out", str(page)])
+    assert rc == 2 and line == (f"t2fpv-bench: error: report {page} already exists (pass "
+                                "--force to replace it)")
+    rc, line = _one_line(capsys, ["render", "--raw", str(tmp_path / "no-raw"), "--file",
+                                  "students001.txt", "--ego", "1", "--frame", "0", "--out",
+                                  str(png)])
+    assert rc == 2 and line == (f"t2fpv-bench: error: --out {png} already exists (pass "
+                                "--force to replace it)")
+    assert page.read_text() == "keep me" and png.read_bytes() == b"keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.html", "view.png"]
+    # with --force the check passes and the command goes on to its own errors
+    rc, line = _one_line(capsys, ["report", str(tmp_path / "no-run"), "--out", str(page),
+                                  "--force"])
+    assert rc == 2 and "already exists" not in line and "no-run" in line
+
+
+def test_leaderboard_keeps_a_populated_results_directory_without_force(tmp_path,
+                                                                       capsys) -> None:
+    subs, results = tmp_path / "submissions", tmp_path / "results"
+    subs.mkdir()  # empty: the pages would be blank
+    results.mkdir()
+    (results / "leaderboard.md").write_text("the real ranking")
+    rc, line = _one_line(capsys, ["leaderboard", str(subs), "--out", str(results)])
+    assert rc == 2 and line == (f"t2fpv-bench: error: leaderboard directory {results} already "
+                                "holds files (pass --force to replace them)")
+    assert [p.name for p in results.iterdir()] == ["leaderboard.md"]
+    assert (results / "leaderboard.md").read_text() == "the real ranking"
+    assert cli.main(["leaderboard", str(subs), "--out", str(results), "--force"]) == 0
+    capsys.readouterr()
+    assert (results / "leaderboard.html").is_file()
+    # a new or empty directory needs no --force
+    assert cli.main(["leaderboard", str(subs), "--out", str(tmp_path / "new")]) == 0

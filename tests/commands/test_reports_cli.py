@@ -53,11 +53,12 @@ def test_submit_verify_and_leaderboard(setup, tiny_ds: Path, capsys) -> None:
     out = capsys.readouterr().out
     assert rc == 0 and "| 1 | cv <b>x</b> | external |" in out.replace("\\|", "|")
     assert (tmp / "results" / "leaderboard.html").is_file()
-    assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json"]) == 0
+    assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json",
+                     "--force"]) == 0
     rows = json.loads(capsys.readouterr().out)["groups"][0]["table"]["rows"]
     assert len(rows) == 5  # 3 entries, 2 paper rows
     (subs / "broken.json").write_text('{"entry_format": "t2fpv-bench-submission"}')
-    assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results")]) == 2
+    assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--force"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("t2fpv-bench: error: ") and "broken.json: field (top level)" in err
 
@@ -70,7 +71,7 @@ def test_report_command(setup, tiny_ds: Path, capsys) -> None:
     text = capsys.readouterr().out
     assert rc == 0 and "\\begin{tabular}" in text and "linear + cofe + vrnn" in text
     assert out.is_file() and "test scene eth:2" in out.read_text()
-    assert cli.main(["report", str(runs[0]), "--out", str(out), "--json"]) == 0
+    assert cli.main(["report", str(runs[0]), "--out", str(out), "--json", "--force"]) == 0
     assert json.loads(capsys.readouterr().out)["summary"]["rows"][0][0] == "linear + vrnn"
-    assert cli.main(["report", str(tmp / "nope"), "--out", str(out)]) == 2
+    assert cli.main(["report", str(tmp / "nope"), "--out", str(out), "--force"]) == 2
     assert "not found" in capsys.readouterr().err
