@@ -52,7 +52,8 @@ def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
 def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
                  settings: StageSettings, imputer_settings: StageSettings | None,
                  device: str = "cpu") -> dict[str, Any]:
-    """Estimated seconds of a run (and its parts) on this machine."""
+    """Estimated seconds of a run (and its parts) on this machine.  Without a predictor
+    (``impute``) the stage is the corrector's and inference is imputing [and correcting]."""
     from t2fpv_bench.pipeline import impute_history, run_inference
 
     with torch.random.fork_rng():
@@ -90,8 +91,12 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         step = _step_time(stage, stage_loss) if stage else 0.0
         val = ds.split(folds[0], "val").training_batch().inference()
         chunk = val.select_scenes(np.arange(min(INFER_SCENES, val.num_scenes)))
-        infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
-                      1) / max(chunk.num_scenes, 1)
+        if predictor is None:
+            infer = _time(lambda: impute_history(chunk, imputer, corrector),
+                          1) / max(chunk.num_scenes, 1)
+        else:
+            infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
+                          1) / max(chunk.num_scenes, 1)
 
     total = 0.0
     per_fold = {}
@@ -114,4 +119,31 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
             "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
                                                  (("imputer", imputer),
-                                                  ("predictor", predictor))}}
+                                                  ("predictor", predictor)) if v is not None}}
+
+
+def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
+                      settings: StageSettings, device: str, threads: int,
+                      progress: bool) -> dict[str, Any]:
+    """:func:`estimate_run` (the imputer stage with the profile's imputer epochs); with
+    ``progress`` the estimate is printed to stderr, with a hint when a ``paper`` run is long."""
+    import sys
+
+    from t2fpv_bench.arrays import is_torch_module_class
+    from t2fpv_bench.tables import format_duration, plural
+
+    imp = plugins.classes["imputer"]
+    imp_settings = None
+    if imp is not None and is_torch_module_class(imp):
+        imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
+                                               profile.max_train_batches)
+    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, device)
+    if progress:
+        where = f"{device}, {threads} thread{'s' if threads > 1 else ''}"
+        print(f"estimated time: {format_duration(est['estimated_s'])} for "
+              f"{plural(len(folds), 'fold')} on this machine ({where}; a training step "
+              f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
+        if profile.name == "paper" and est["estimated_s"] > 3600:
+            print("  the paper profile is the full reference budget; --profile quick gives "
+                  "comparable numbers in a fraction of the time", file=sys.stderr)
+    return est

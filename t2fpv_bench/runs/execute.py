@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from t2fpv_bench.arrays import is_torch_module_class
 from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.constants import K
 from t2fpv_bench.jsonio import content_sha256, plain, read_json, write_json_atomic
@@ -173,24 +172,10 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
 def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
               settings: StageSettings, config: RunConfig) -> dict[str, Any]:
     """The run's estimated time, printed (with a hint when it is long) when progress is on."""
-    from t2fpv_bench.runs.estimate import estimate_run
-    from t2fpv_bench.tables import format_duration
+    from t2fpv_bench.runs.estimate import announce_estimate
 
-    imp = plugins.classes["imputer"]
-    imp_settings = None
-    if imp is not None and is_torch_module_class(imp):
-        imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
-                                               profile.max_train_batches)
-    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, config.device)
-    if config.progress:
-        device = f"{config.device}, {config.threads} thread{'s' if config.threads > 1 else ''}"
-        print(f"estimated time: {format_duration(est['estimated_s'])} for "
-              f"{plural(len(folds), 'fold')} on this machine ({device}; a training step "
-              f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
-        if profile.name == "paper" and est["estimated_s"] > 3600:
-            print("  the paper profile is the full reference budget; --profile quick gives "
-                  "comparable numbers in a fraction of the time", file=sys.stderr)
-    return est
+    return announce_estimate(plugins, ds, profile, folds, settings, config.device,
+                             config.threads, config.progress)
 
 
 def _finished_fold(run_dir: Path, fold: str, fingerprint: str) -> FoldRecord | None:

@@ -55,6 +55,9 @@ def evaluate_imputation(
     plugins = PluginSet.from_names({"imputer": imputer, "corrector": corrector},
                                    {"imputer": imputer_options or {},
                                     "corrector": corrector_options or {}})
+    estimate = None
+    if progress or prof.name == "paper":  # as `run`: every training command says how long
+        estimate = _estimate(ds, plugins, prof, folds, threads, progress)
     per_fold: dict[str, Any] = {}
     for fold in folds:
         t0 = time.perf_counter()
@@ -81,12 +84,25 @@ def evaluate_imputation(
         "plugins": {"imputer": describe(plugins.classes["imputer"]),
                     "corrector": describe(plugins.classes["corrector"])},
         "plugin_options": plugins.options,
-        "profile": prof.name, "seed": int(seed),
+        "profile": prof.name, "seed": int(seed), "estimate": estimate,
         "folds": per_fold,
         "average": {"final": fold_average({f: r["final"] for f, r in per_fold.items()}),
                     "imputed": fold_average({f: r["imputed"] for f, r in per_fold.items()}),
                     "folds": list(per_fold), "all_folds": len(per_fold) == len(FOLDS)},
     }
+
+
+def _estimate(ds: Any, plugins: PluginSet, profile: Profile, folds: list[str], threads: int,
+              progress: bool) -> dict[str, Any]:
+    """The estimated time of the imputer stage, the corrector's own stage and the test split
+    (:func:`~t2fpv_bench.runs.estimate.announce_estimate`, printed with ``progress``)."""
+    from t2fpv_bench.runs.estimate import announce_estimate
+
+    corrector = plugins.classes["corrector"]
+    spec = (corrector.training_spec if corrector is not None
+            else plugins.classes["imputer"].training_spec)
+    settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches)
+    return announce_estimate(plugins, ds, profile, folds, settings, "cpu", threads, progress)
 
 
 def _test_errors(ds: Any, fold: str, imp: Any, corr: Any) -> tuple[dict, dict, int]:

@@ -67,3 +67,22 @@ def test_a_model_trained_on_another_dataset_is_refused(tiny_ds, capsys) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1
     assert f"{model}: this model was trained on dataset {'0' * 64}" in err[0]
+
+
+def test_impute_prints_its_estimated_time_as_run_does(tiny_ds, capsys) -> None:
+    rc = cli.main(["impute", "--imputer", "naomi", "--dataset", str(tiny_ds), "--folds", "eth",
+                   "hotel", "--profile", "smoke", "--json"])
+    cap = capsys.readouterr()
+    assert rc == 0
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("estimated time: ")]
+    assert len(lines) == 1 and "for 2 folds on this machine (cpu, 1 thread;" in lines[0]
+    est = json.loads(cap.out)["estimate"]
+    assert est["profile"] == "smoke" and sorted(est["per_fold_s"]) == ["eth", "hotel"]
+    assert est["imputer_step_s"] > 0  # NAOMI's own training stage is counted
+    assert est["estimated_s"] == pytest.approx(sum(est["per_fold_s"].values()))
+    # without progress nothing is printed (and a non-paper profile is not estimated)
+    rc = cli.main(["impute", "--imputer", "linear", "--dataset", str(tiny_ds), "--folds", "eth",
+                   "--profile", "smoke", "--no-progress", "--json"])
+    cap = capsys.readouterr()
+    assert rc == 0 and "estimated time" not in cap.err
+    assert json.loads(cap.out)["estimate"] is None
