@@ -47,8 +47,27 @@ def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = No
               f"{ds.content_hash[:12]}: {len(plan.fold_tasks)} fold tasks to run, "
               f"{len(plan.skipped)} finished, {len(plan.imputer_tasks)} imputer stages",
               file=stream)
+        if plan.fold_tasks:
+            _print_estimate(plan, ds, jobs, stream)
     pool = make_executor(executor, jobs, spec.threads, spec.device, address, gpus_per_task)
     display = GridProgress([c.name for c in plan.cells], total, stream, progress)
     outcome = run_grid(plan, pool, display, cache)
     pool.close()
     return summarize(plan, outcome)
+
+
+def _print_estimate(plan: Any, ds: Any, jobs: int | None, stream: TextIO) -> None:
+    """The grid's estimated time, as every training command prints one
+    (:func:`~t2fpv_bench.runs.estimate.estimate_grid`)."""
+    from t2fpv_bench.runs.estimate import estimate_grid
+    from t2fpv_bench.tables import format_duration
+
+    todo = {c.name: [t.fold for t in plan.fold_tasks if t.cell == c.name] for c in plan.cells}
+    est = estimate_grid([(c.config, todo[c.name]) for c in plan.cells], ds)
+    per_job = f", about {format_duration(est['estimated_s'] / jobs)} with {jobs} jobs" \
+        if jobs and jobs > 1 else ""
+    print(f"grid: estimated time at most {format_duration(est['estimated_s'])} of work on this "
+          f"machine{per_job}", file=stream)
+    if plan.spec.profile == "paper" and est["estimated_s"] > 3600:
+        print("  the paper profile is the full reference budget; --profile quick gives "
+              "comparable numbers in a fraction of the time", file=stream)

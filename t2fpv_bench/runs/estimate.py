@@ -147,3 +147,33 @@ def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list
             print("  the paper profile is the full reference budget; --profile quick gives "
                   "comparable numbers in a fraction of the time", file=sys.stderr)
     return est
+
+
+def estimate_grid(configs: list[tuple[Any, list[str]]], ds: Any) -> dict[str, Any]:
+    """Estimated seconds of the runs ``(RunConfig, folds still to run)`` of a grid, each as
+    :func:`estimate_run` estimates the run (its plugins, profile and stage settings as ``run``
+    builds them; runs that differ only in their seed are timed once).  An imputer stage shared
+    by several runs is counted in each, so ``estimated_s`` is an upper bound."""
+    from t2fpv_bench.runs.plugins import stage_spec
+    from t2fpv_bench.training.profiles import get_profile
+
+    timed: dict[str, dict[str, float]] = {}
+    total = 0.0
+    for config, folds in configs:
+        if not folds:
+            continue
+        key = repr((config.imputer, config.corrector, config.predictor,
+                    *(config.options(k) for k in ("imputer", "corrector", "predictor")),
+                    config.profile, config.lr, config.device, list(config.folds)))
+        if key not in timed:
+            profile = (config.profile if isinstance(config.profile, Profile)
+                       else get_profile(config.profile))
+            plugins = PluginSet.load(config)
+            spec = stage_spec(plugins.make("corrector"), plugins.make("predictor"))
+            settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches,
+                                               lr=config.lr)
+            timed[key] = announce_estimate(plugins, ds, profile, list(config.folds), settings,
+                                           config.device, config.threads,
+                                           progress=False)["per_fold_s"]
+        total += sum(timed[key][f] for f in folds)
+    return {"estimated_s": total, "runs_timed": len(timed)}
