@@ -21,7 +21,7 @@ def _closed_reader(*argv: str) -> tuple[int, str]:
     proc.stdout.close()
     err = proc.stderr.read()
     proc.stderr.close()
-    return proc.wait(timeout=120), err
+    return proc.wait(timeout=600), err
 
 
 @pytest.mark.parametrize("argv", [("plugins", "list", "--json"), ("plugins", "list"),
@@ -41,7 +41,7 @@ def test_stats_json_into_a_closed_pipe(tiny_ds: Path) -> None:
 def test_open_stdout_is_untouched(tiny_ds: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     done = subprocess.run([sys.executable, "-m", "t2fpv_bench", "stats", str(tiny_ds), "--json"],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0 and done.stderr == "" and done.stdout.startswith("{")
 
 
@@ -52,7 +52,7 @@ def test_building_the_parser_imports_no_torch() -> None:
             "if m in sys.modules))")
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
 

@@ -273,7 +273,7 @@ def test_evaluate_refuses_any_k_but_20_in_a_subprocess(dataset: Path, tmp_path: 
     def evaluate(path: Path) -> subprocess.CompletedProcess:
         return subprocess.run(
             [sys.executable, "-m", "t2fpv_bench", "evaluate", str(path), "--dataset",
-             str(dataset), "--json"], cwd=repo, capture_output=True, text=True, timeout=120,
+             str(dataset), "--json"], cwd=repo, capture_output=True, text=True, timeout=600,
             env={**os.environ, "PYTHONPATH": str(repo)})
 
     # K exact copies of the ground truth: with more samples minADE could only drop

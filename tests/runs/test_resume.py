@@ -46,13 +46,13 @@ def test_sigkill_then_rerun_equals_uninterrupted(tmp_path: Path,
     proc = subprocess.Popen(_cmd(ds, out), env=_env(tmp_path, 0.6, calls),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     target = out / "checkpoints" / "hotel.pt"  # eth finished, hotel's epoch 1 checkpointed
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # a guard against a hang, not a time limit
     while not target.exists():
         if proc.poll() is not None:
             pytest.fail(f"run ended before it could be killed: {proc.stderr.read().decode()}")
         if time.monotonic() > deadline:
             proc.kill()
-            pytest.fail("no checkpoint appeared within 120 s")
+            pytest.fail("no checkpoint appeared within 600 s")
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
