@@ -64,8 +64,8 @@ def _print_estimate(plan: Any, ds: Any, jobs: int | None, stream: TextIO) -> Non
 
     todo = {c.name: [t.fold for t in plan.fold_tasks if t.cell == c.name] for c in plan.cells}
     est = estimate_grid([(c.config, todo[c.name]) for c in plan.cells], ds)
-    per_job = f", about {format_duration(est['estimated_s'] / jobs)} with {jobs} jobs" \
-        if jobs and jobs > 1 else ""
+    per_job = (f", about {format_duration(est['estimated_s'] / jobs)} with {jobs} jobs"
+               if jobs and jobs > 1 else "")
     print(f"grid: estimated time at most {format_duration(est['estimated_s'])} of work on this "
           f"machine{per_job}", file=stream)
     if plan.spec.profile == "paper" and est["estimated_s"] > 3600:
