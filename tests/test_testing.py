@@ -12,7 +12,8 @@ from t2fpv_example.cv import ConstantVelocityPredictor
 from t2fpv_example.rts import KalmanRTSImputer
 
 from t2fpv_bench.api import Corrector, Imputer, Predictor
-from t2fpv_bench.batch import PRED_LEN, SceneBatch, TrainingBatch
+from t2fpv_bench.batch import PRED_LEN, SceneBatch, TrainingBatch, scene_rows
+from t2fpv_bench.constants import OBS_LEN
 from t2fpv_bench.imputers.linear import linear_fill
 from t2fpv_bench.testing import (
     CHECK_NAMES,
@@ -23,8 +24,10 @@ from t2fpv_bench.testing import (
     iter_checks,
     make_batch,
     parametrize_with_checks,
+    replace_scenes,
     run_checks,
 )
+from t2fpv_bench.testing.subject import _expect_layout_independent, _Subject
 
 # ------------------------------------------------------------------------------- make_batch
 
@@ -416,6 +419,101 @@ def test_stochastic_but_equivariant_predictor_passes_permutation_checks() -> Non
     results = {r.name: r for r in run_checks(ConstantVelocityPredictor(angle_std_deg=40.0))}
     assert results["scene_permutation"].passed, results["scene_permutation"].message
     assert results["scene_independence"].passed, results["scene_independence"].message
+
+
+class WholeBatchGraph(torch.nn.Module, Predictor):
+    """Social-STGCNN style, with the bug: one graph over every row of the batch, scene
+    boundaries ignored, so a scene's neighbours include the other scenes' pedestrians."""
+
+    name = "whole-batch-graph"
+    version = "0"
+    api_version = 1
+
+    def __init__(self, spread: float = 0.3) -> None:
+        super().__init__()
+        self.spread = spread
+        self.social = torch.nn.Parameter(torch.tensor(0.5))
+
+    def _step(self, history):
+        last, vel = history[:, -1], history[:, -1] - history[:, -2]
+        adj = 1.0 / (1.0 + torch.cdist(last, last))             # [A, A]: the whole batch
+        pooled = adj @ vel / adj.sum(dim=1, keepdim=True)
+        return vel + self.social * (pooled - vel)
+
+    def predict(self, batch, history, k=20, seed=0):
+        gen = torch.Generator().manual_seed(seed)
+        z = torch.randn(history.shape[0], k, 1, 2, generator=gen) * self.spread
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, None, :, None]
+        return history[:, -1, None, None] + t * (self._step(history)[:, None, None] + z)
+
+    def loss(self, batch, history):
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, :, None]
+        fut = history[:, -1, None] + t * self._step(history)[:, None]
+        return ((fut - batch.gt_fut) ** 2).mean()
+
+
+class BatchStatsNorm(torch.nn.Module, Predictor):
+    """With the bug: BatchNorm without running statistics normalises by the statistics of the
+    batch it is given, at inference too."""
+
+    name = "batch-stats-norm"
+    version = "0"
+    api_version = 1
+
+    def __init__(self, spread: float = 0.3) -> None:
+        super().__init__()
+        self.spread = spread
+        self.norm = torch.nn.BatchNorm1d(2 * (OBS_LEN - 1), track_running_stats=False)
+        self.head = torch.nn.Linear(2 * (OBS_LEN - 1), 2)
+
+    def _step(self, history):
+        disp = history[:, 1:] - history[:, :-1]
+        return disp[:, -1] + 0.1 * self.head(self.norm(disp.flatten(1)))
+
+    def predict(self, batch, history, k=20, seed=0):
+        gen = torch.Generator().manual_seed(seed)
+        z = torch.randn(history.shape[0], k, 1, 2, generator=gen) * self.spread
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, None, :, None]
+        return history[:, -1, None, None] + t * (self._step(history)[:, None, None] + z)
+
+    def loss(self, batch, history):
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, :, None]
+        fut = history[:, -1, None] + t * self._step(history)[:, None]
+        return ((fut - batch.gt_fut) ** 2).mean()
+
+# Two ways a predictor leaks across scenes that a statistical comparison lets through: their
+# leak (0.3-1.2 m) is within 6 standard errors of 128 samples, yet it is a leak.
+LEAKY_PREDICTORS = [WholeBatchGraph, BatchStatsNorm]
+
+
+@pytest.mark.parametrize("plugin", LEAKY_PREDICTORS, ids=lambda c: c.__name__)
+def test_leaky_predictor_fails_exactly_scene_independence(plugin) -> None:
+    results = run_checks(plugin)
+    failed = {r.name: r.message for r in results if not r.passed}
+    assert list(failed) == ["scene_independence"], failed
+    assert failed["scene_independence"].startswith("changing the other scenes of the batch")
+    # the sample-mean comparison alone (the check before it became exact) passes them
+    subject = _Subject.factory(plugin)()
+    batch = make_batch(6, (1, 5), 0.35, seed=10)
+    _expect_layout_independent(subject, "predictor", batch, np.array([4, 1]),
+                               "scene_independence", "predicting scenes 4 and 1 on their own")
+
+
+def test_replace_scenes_keeps_the_layout_and_the_kept_scenes_only() -> None:
+    batch = make_batch(6, (1, 5), 0.35, seed=10, training=True)
+    other = replace_scenes(batch, [4, 1], seed=3, missing_rate=0.35)
+    assert isinstance(other, TrainingBatch)
+    np.testing.assert_array_equal(other.scene_start, batch.scene_start)
+    np.testing.assert_array_equal(other.is_ego, batch.is_ego)
+    kept, _ = scene_rows(batch.scene_start, [4, 1])
+    rest = np.setdiff1d(np.arange(batch.num_agents), kept)
+    for name in ("obs", "valid", "heading", "gt_hist", "gt_fut"):
+        mine, theirs = np.asarray(getattr(batch, name)), np.asarray(getattr(other, name))
+        np.testing.assert_array_equal(theirs[kept], mine[kept])
+        assert not np.array_equal(theirs[rest], mine[rest], equal_nan=True), name
+    assert other.valid[other.is_ego].all() and (other.valid.sum(axis=1) >= 3).all()
+    plain = replace_scenes(batch.inference(), [0], seed=3)
+    assert type(plain) is SceneBatch
 
 
 class ChangesEgo(torch.nn.Module, Corrector):

@@ -11,9 +11,10 @@ from dataclasses import asdict, dataclass
 from pathlib import PurePath
 
 #: Seconds per step of a standard ETH/UCY split file (frame ids step by 10 at 25 fps).
-STEP_SECONDS = 0.4
+from t2fpv_bench.constants import STEP_SECONDS as STEP_SECONDS  # re-exported
+
 #: Seconds per step of the resampled ``eth`` scene content (docs/reference.md, "Data").
-ETH_STEP_SECONDS = 0.4 * 5.0 / 3.0
+ETH_STEP_SECONDS = STEP_SECONDS * 5.0 / 3.0
 #: Sources of the tracker's Kalman noise (see ``PerceptionParams.kalman_noise``).
 KALMAN_NOISE = ("train", "fixed")
 

@@ -34,16 +34,19 @@ the check's name and says what was expected.  The checks:
 ``no_input_mutation``   the batch and the history are left as they were
 ``deterministic``       the same input (and seed) gives the same output
 ``scene_permutation``   permuting the scenes of a batch permutes the output rows
-``scene_independence``  a scene's output does not depend on the other scenes in its batch
+``scene_independence``  a scene's output does not depend on the other scenes in its batch:
+                        identical when only the other scenes' content changes (same layout,
+                        same seed), and the same for a subset of the scenes
 ``ego_only_scenes``     scenes that hold only their ego
 ``three_valid_points``  detection tracks with only 3 valid points (the dataset minimum)
 
 Stochastic predictors cannot be exactly permutation-equivariant (the noise drawn for a row
 moves with the row), so for them the two permutation checks compare each agent's sample mean
-over many samples against the sample spread instead of the samples themselves.
+over many samples against the sample spread instead of the samples themselves; the exact half
+of ``scene_independence`` catches the small cross-scene leaks that comparison cannot see.
 """
 
-from t2fpv_bench.testing.batches import filled_history, make_batch
+from t2fpv_bench.testing.batches import filled_history, make_batch, replace_scenes
 from t2fpv_bench.testing.checks import CHECK_NAMES
 from t2fpv_bench.testing.kit import (
     Check,
@@ -64,7 +67,7 @@ from t2fpv_bench.testing.subject import ConformanceError
 __all__ = ["CHECK_NAMES", "Check", "CheckResult", "ConformanceError", "builtin_plugins",
            "check_corrector", "check_imputer", "check_plugin", "check_predictor",
            "expected_failures", "filled_history", "iter_checks", "make_batch",
-           "parametrize_builtins", "parametrize_with_checks", "run_checks",
+           "parametrize_builtins", "parametrize_with_checks", "replace_scenes", "run_checks",
            *(f"check_{n}" for n in sorted({n for v in CHECK_NAMES.values() for n in v}))]
 
 from t2fpv_bench.testing.checks import *  # noqa: E402,F403  (the public check_<name> functions)

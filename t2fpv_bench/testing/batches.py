@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import fields as dataclass_fields
+
 import numpy as np
 
 from t2fpv_bench.arrays import to_numpy as _np
-from t2fpv_bench.batch import SceneBatch, TrainingBatch
-from t2fpv_bench.constants import OBS_LEN, PRED_LEN
+from t2fpv_bench.batch import SceneBatch, TrainingBatch, scene_rows
+from t2fpv_bench.constants import OBS_LEN, PRED_LEN, STEP_SECONDS
 from t2fpv_bench.interp import fill_linear
+
+#: Gaussian position noise of a detection row (m per axis), unless told otherwise.
+DET_NOISE_M = 0.15
 
 
 def make_batch(
@@ -18,8 +24,8 @@ def make_batch(
     *,
     training: bool = False,
     min_valid: int = 3,
-    dt: float = 0.4,
-    det_noise: float = 0.15,
+    dt: float = STEP_SECONDS,
+    det_noise: float = DET_NOISE_M,
 ) -> SceneBatch | TrainingBatch:
     """Return a synthetic batch of walking pedestrians shaped like the frozen dataset.
 
@@ -46,6 +52,44 @@ def make_batch(
         sizes = np.full(num_scenes, agents_per_scene)
     if sizes.min() < 1:
         raise ValueError("every scene needs at least its ego")
+    return _scenes(rng, sizes, missing_rate, min_valid, dt, det_noise, training)
+
+
+def replace_scenes(
+    batch: SceneBatch,
+    keep: Sequence[int] | np.ndarray,
+    seed: int,
+    missing_rate: float = 0.3,
+    *,
+    min_valid: int = 3,
+) -> SceneBatch | TrainingBatch:
+    """Return a numpy batch with the layout of ``batch`` (the same scenes, each with the same
+    number of agents, in the same rows) in which the scenes ``keep`` are unchanged and every
+    other scene is a new synthetic scene (as :func:`make_batch` draws them, with ``seed``).
+
+    A plugin that treats scenes independently gives the scenes ``keep`` exactly the same
+    output in both batches.  A :class:`TrainingBatch` gives a :class:`TrainingBatch`.
+    """
+    b = batch.to_numpy()
+    start = np.asarray(b.scene_start, dtype=np.int64)
+    training = isinstance(b, TrainingBatch)
+    donor = _scenes(np.random.default_rng(seed), np.diff(start), missing_rate, min_valid,
+                    STEP_SECONDS, DET_NOISE_M, training)
+    kept = np.zeros(b.num_agents, dtype=bool)
+    kept[scene_rows(start, np.asarray(keep, dtype=np.int64))[0]] = True
+    names = ("obs", "valid", "heading", *(("gt_hist", "gt_fut") if training else ()))
+    fields = {f.name: getattr(b, f.name) for f in dataclass_fields(b)}
+    for name in names:
+        mine, theirs = np.asarray(fields[name]), np.asarray(getattr(donor, name))
+        mask = kept.reshape((-1,) + (1,) * (mine.ndim - 1))
+        fields[name] = np.where(mask, mine, theirs)
+    return type(b)(**fields)
+
+
+def _scenes(rng: np.random.Generator, sizes: np.ndarray, missing_rate: float, min_valid: int,
+            dt: float, det_noise: float, training: bool) -> SceneBatch | TrainingBatch:
+    """Synthetic scenes of the given sizes, drawn from ``rng`` (see :func:`make_batch`)."""
+    num_scenes = len(sizes)
     scene_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     a = int(scene_start[-1])
     steps = OBS_LEN + PRED_LEN

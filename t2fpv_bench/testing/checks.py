@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench.api import INFERENCE_METHODS, KIND_BASES, SUPPORTED_API_VERSIONS, TrainingSpec
-from t2fpv_bench.batch import GroundTruthUnavailable
+from t2fpv_bench.batch import GroundTruthUnavailable, scene_rows
 from t2fpv_bench.constants import OBS_LEN
-from t2fpv_bench.testing.batches import filled_history, make_batch
+from t2fpv_bench.testing.batches import filled_history, make_batch, replace_scenes
 from t2fpv_bench.testing.subject import (
     _BATCH_FIELDS,
     ABSOLUTE_RADIUS_M,
@@ -218,8 +218,22 @@ def _check_scene_permutation(subject: _Subject, kind: str, name: str | None) -> 
 
 
 def _check_scene_independence(subject: _Subject, kind: str, name: str | None) -> None:
+    check = "scene_independence"
     batch = make_batch(6, (1, 5), 0.35, seed=10)
-    _expect_layout_independent(subject, kind, batch, np.array([4, 1]), "scene_independence",
+    keep = np.array([4, 1])
+    # exact: the same layout and seed, only the other scenes' content changed
+    rows, _ = scene_rows(_np(batch.scene_start), keep)
+    other = replace_scenes(batch, keep, seed=110, missing_rate=0.35)
+    mine = _output(subject, kind, batch, check)[rows]
+    changed = _output(subject, kind, other, check)[rows]
+    if not _same(mine, changed):
+        raise ConformanceError(
+            check, "changing the other scenes of the batch (same scene sizes, same seed) "
+            f"changed the output of scenes 4 and 1 by up to {_max_diff(mine, changed):.3g}; "
+            "expected identical output, since each scene's output must depend on that scene "
+            "only (no batch statistics, no graph or pooling across scenes)"
+        )
+    _expect_layout_independent(subject, kind, batch, keep, check,
                                "predicting scenes 4 and 1 on their own")
 
 
