@@ -75,16 +75,34 @@ def run(config: RunConfig) -> dict[str, Any]:
                        f"{', '.join(FOLDS)}")
     configure_torch(config.threads)
     plugins = PluginSet.load(config)
+    device = run_device(config.device, plugins)  # before any file is written
     name = _name(plugins, profile, config.seed)
     run_dir = Path(config.out) if config.out is not None else Path("runs") / name
     check_output_dir(run_dir, "run directory")  # before the dataset build and any training
     run_dir.mkdir(parents=True, exist_ok=True)
     with run_lock(run_dir):
-        return _run_locked(config, profile, folds, plugins, name, run_dir)
+        return _run_locked(config, profile, folds, plugins, name, run_dir, device)
+
+
+def run_device(requested: str, plugins: PluginSet) -> str:
+    """The device a run trains and tests on, and records: ``requested`` when one of its plugins
+    is a torch module, else ``"cpu"`` (nothing else runs anywhere but on the CPU).  A CUDA
+    device that torch cannot see is a :class:`RunError` (one line)."""
+    if requested == "cpu" or not any(cls is not None and is_torch_module_class(cls)
+                                     for cls in plugins.classes.values()):
+        return "cpu"
+    import torch
+
+    if not torch.cuda.is_available():
+        why = ("a CPU-only build" if torch.version.cuda is None
+               else f"built for CUDA {torch.version.cuda}, but no GPU is visible")
+        raise RunError(f"--device {requested}: CUDA is not available here (torch "
+                       f"{torch.__version__} is {why}); use --device cpu")
+    return requested
 
 
 def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: PluginSet,
-                name: str, run_dir: Path) -> dict[str, Any]:
+                name: str, run_dir: Path, device: str) -> dict[str, Any]:
     from t2fpv_bench.dataset.cache import open_dataset
 
     t_start = time.perf_counter()
@@ -105,7 +123,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
         "training": {**settings.to_dict(), "k": K, "selection": "best validation min_ade",
                      "val_scenes": profile.max_val_scenes},
         "seed": int(config.seed),
-        "device": config.device,
+        "device": device,
         "dataset": {"content_hash": ds.content_hash, "source": ds.source},
     }
     identity = plain(identity)
@@ -127,14 +145,14 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
         plugin_config=identity["plugin_config"],
         plugin_options={k: plugins.options[k] for k in plugins.options},
         profile=identity["profile"], training=identity["training"], seed=int(config.seed),
-        device=config.device,
+        device=device,
         dataset={**identity["dataset"], "format_version": ds.manifest.get("format_version"),
                  "builder_version": ds.manifest.get("builder_version")},
-        code=code_version(), environment=environment(config.threads, config.device),
+        code=code_version(), environment=environment(config.threads, device),
         folds_requested=folds,
     )
     runner = FoldRunner(plugins, ds, profile, settings, config.seed, run_dir, fingerprint,
-                        config.progress, config.device)
+                        config.progress, device)
     results: dict[str, FoldRecord] = {}
     for fold in FOLDS:  # keep finished folds from earlier invocations (other --folds)
         done = _finished_fold(run_dir, fold, fingerprint)
@@ -143,7 +161,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
     path = run_dir / "result.json"
     todo = [f for f in folds if f not in results]
     if todo and (config.progress or profile.name == "paper"):
-        record.estimate = _estimate(plugins, ds, profile, todo, settings, config)
+        record.estimate = _estimate(plugins, ds, profile, todo, settings, config, device)
     try:
         for fold in folds:
             if fold in results:
@@ -171,7 +189,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
 
 
 def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
-              settings: StageSettings, config: RunConfig) -> dict[str, Any]:
+              settings: StageSettings, config: RunConfig, device: str) -> dict[str, Any]:
     """The run's estimated time, printed (with a hint when it is long) when progress is on."""
     from t2fpv_bench.runs.estimate import estimate_run
     from t2fpv_bench.tables import format_duration
@@ -181,11 +199,11 @@ def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
     if imp is not None and is_torch_module_class(imp):
         imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
                                                profile.max_train_batches)
-    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, config.device)
+    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, device)
     if config.progress:
-        device = f"{config.device}, {config.threads} thread{'s' if config.threads > 1 else ''}"
+        where = f"{device}, {config.threads} thread{'s' if config.threads > 1 else ''}"
         print(f"estimated time: {format_duration(est['estimated_s'])} for "
-              f"{plural(len(folds), 'fold')} on this machine ({device}; a training step "
+              f"{plural(len(folds), 'fold')} on this machine ({where}; a training step "
               f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
         if profile.name == "paper" and est["estimated_s"] > 3600:
             print("  the paper profile is the full reference budget; --profile quick gives "
