@@ -1,11 +1,12 @@
 """The library under `predict` and `evaluate`: predictions files made and scored.
 
 * :func:`predict` runs imputer -> [corrector] -> imputer.postprocess -> predictor (plugins
-  constructed with their defaults; trainable ones need ``t2fpv-bench run``) on every scene of
-  the chosen folds' split and writes the K = 20 sampled futures of every agent, keyed by stable
-  agent ids, to one ``.npz`` (:mod:`t2fpv_bench.predictions`).  Each fold's split runs with the
-  same seed, in chunks of ``batch_scenes`` scenes (chunk ``i`` gets a seed derived from the seed
-  and ``i``).
+  constructed with their defaults; trainable ones from a weights file,
+  :mod:`t2fpv_bench.weights`, with the configuration saved in it) on every scene of the chosen
+  folds' split and writes the K = 20 sampled futures of every agent, keyed by stable agent ids,
+  to one ``.npz`` (:mod:`t2fpv_bench.predictions`).  Each fold's split runs with the same seed,
+  in chunks of ``batch_scenes`` scenes (chunk ``i`` gets a seed derived from the seed and
+  ``i``); with the seed and chunking of a run, the predictions of its weights are the run's.
 * :func:`evaluate` scores a predictions file against a dataset split.  The fold of every row is
   read off its ``raw_file`` id (``<fold>/<split>/<file>``), so one file may hold several folds.
   Without ``folds`` every fold present in the file is scored and every row must match an agent
@@ -36,24 +37,31 @@ from t2fpv_bench.tables import Table
 PREDICTIONS_FORMAT = "t2fpv-bench-predictions"
 
 
-def instantiate(kind: str, name: str) -> tuple[Any, dict[str, Any]]:
-    """Load a non-trainable plugin through the registry and construct it with its defaults;
-    return it and its description (registry description plus ``config``)."""
+def instantiate(kind: str, name: str, weights: Any = None) -> tuple[Any, dict[str, Any]]:
+    """Load a plugin through the registry and construct it: a torch plugin that ``weights`` (a
+    :class:`~t2fpv_bench.weights.Weights`) holds with the configuration and state saved there,
+    any other with its defaults; a trainable plugin without weights is refused.  Return it and
+    its description (registry description plus ``config``)."""
+    from t2fpv_bench.arrays import has_trainable_parameters
     from t2fpv_bench.registry import describe_plugin, load_plugin
 
     cls = load_plugin(kind, name)
-    if is_torch_module_class(cls):
-        raise PluginError(
-            f"{kind} {name!r} is trainable (a torch module) and needs trained weights; "
-            "use `t2fpv-bench run` for learned combinations"
-        )
+    saved = weights.config(kind) if weights is not None else None
+    torch_class = is_torch_module_class(cls)
     try:
-        obj = cls()
+        obj = cls(**saved) if torch_class and saved is not None else cls()
     except Exception as exc:
+        how = f"the configuration in {weights.path}" if saved is not None else "its defaults"
         raise PluginError(
-            f"{kind} {name!r} cannot be constructed with its defaults: "
-            f"{type(exc).__name__}: {exc}"
+            f"{kind} {name!r} cannot be constructed with {how}: {type(exc).__name__}: {exc}"
         ) from exc
+    if torch_class and saved is not None:
+        weights.load_into(kind, obj)
+    elif has_trainable_parameters(obj):
+        raise PluginError(
+            f"{kind} {name!r} is trainable (a torch module) and needs trained weights: pass "
+            "--weights (a weights file, docs/plugins.md) or train it with `t2fpv-bench run`"
+        )
     info = describe_plugin(cls)
     info["config"] = obj.get_config()
     return obj, info
@@ -71,29 +79,48 @@ def predict(
     out: str | Path = "predictions.npz",
     progress: bool = False,
     force: bool = False,
+    weights: str | Path | None = None,
 ) -> dict[str, Any]:
     """Predict every agent of the folds' split and write ``out`` (an existing file only with
-    ``force``; checked before any work); return a summary dict."""
+    ``force``; checked before any work); return a summary dict.
+
+    ``weights`` (a weights file, or a directory of ``<fold>.pt``) gives the trained torch
+    plugins; each fold is scored with its own fold's weights, and ``folds`` defaults to the
+    folds the weights cover (else all five).
+    """
     from t2fpv_bench.pipeline import run_inference
     from t2fpv_bench.predictions import KEY_FIELDS, write_predictions
+    from t2fpv_bench.weights import weights_by_fold
 
     if batch_scenes < 1:
         raise PluginError(f"--batch-scenes must be >= 1, got {batch_scenes}")
     check_output_file(out, "predictions file", force)
-    folds = list(dict.fromkeys(folds)) if folds else list(FOLDS)
-    imp, imp_info = instantiate("imputer", imputer)
-    pred_obj, pred_info = instantiate("predictor", predictor)
-    corr, corr_info = (None, None)
-    if corrector is not None:
-        corr, corr_info = instantiate("corrector", corrector)
+    folds = list(dict.fromkeys(folds)) if folds else None
+    given = weights_by_fold(weights, folds) if weights is not None else None
+    folds = list(given) if given is not None else folds or list(FOLDS)
+    built = {}  # every fold's plugins, built (and their weights checked) before any work
+    for fold in folds:
+        w = given[fold] if given is not None else None
+        if built and w is None:
+            built[fold] = built[folds[0]]
+            continue
+        made = {kind: instantiate(kind, plugin, w) if plugin is not None else (None, None)
+                for kind, plugin in (("imputer", imputer), ("corrector", corrector),
+                                     ("predictor", predictor))}
+        if w is not None:
+            w.check_kinds({kind: obj for kind, (obj, _) in made.items()})
+        built[fold] = made
+    infos = {kind: info for kind, (_, info) in built[folds[0]].items()}
     splits = {fold: dataset.split(fold, split) for fold in folds}
     counts = {fold: sd.num_agents for fold, sd in splits.items()}
     pred = np.empty((sum(counts.values()), K, PRED_LEN, 2), dtype=np.float32)
     keys: dict[str, list[np.ndarray]] = {k: [] for k in KEY_FIELDS}
     lo = 0
     for fold, sd in splits.items():
-        run_inference(sd, imp, pred_obj, corr, k=K, seed=seed, batch_scenes=batch_scenes,
-                      progress=progress, out=pred[lo:lo + counts[fold]])
+        objs = {kind: obj for kind, (obj, _) in built[fold].items()}
+        run_inference(sd, objs["imputer"], objs["predictor"], objs["corrector"], k=K,
+                      seed=seed, batch_scenes=batch_scenes, progress=progress,
+                      out=pred[lo:lo + counts[fold]])
         lo += counts[fold]
         for name, value in sd.agent_keys().items():
             keys[name].append(np.asarray(value))
@@ -108,10 +135,12 @@ def predict(
         "k": K,
         "seed": int(seed),
         "batch_scenes": int(batch_scenes),
-        "imputer": imp_info,
-        "corrector": corr_info,
-        "predictor": pred_info,
+        "imputer": infos["imputer"],
+        "corrector": infos["corrector"],
+        "predictor": infos["predictor"],
     }
+    if given is not None:
+        metadata["weights"] = {fold: w.describe() for fold, w in given.items()}
     joined = {k: np.concatenate(v) for k, v in keys.items()}
     path = write_predictions(out, joined, pred, metadata)
     return {"out": str(path), "num_agents": int(sum(counts.values())), "agents": counts,

@@ -18,7 +18,7 @@ LAYERS = {
     "dataset": 3,
     **dict.fromkeys(("api", "nn", "registry", "imputers", "correctors", "predictors",
                      "pipeline", "testing"), 4),
-    **dict.fromkeys(("metrics", "predictions", "evaluation"), 5),
+    **dict.fromkeys(("metrics", "predictions", "evaluation", "weights"), 5),
     **dict.fromkeys(("training", "runs", "grid", "reports", "leaderboard", "ablation"), 6),
     **dict.fromkeys(("commands", "cli", "__main__"), 7),
 }

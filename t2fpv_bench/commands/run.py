@@ -41,7 +41,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=None,
                    help="learning rate (default: the predictor's declared reference lr)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
-                   help="where to train and test (default cpu; recorded)")
+                   help="where to train and test torch plugins (default cpu; recorded)")
+    p.add_argument("--weights", type=Path, default=None, metavar="FILE|DIR",
+                   help="test trained torch plugins without training them: a weights file or "
+                   "a directory of <fold>.pt (a run's weights/); implies --eval-only, and "
+                   "--folds defaults to the folds it covers")
+    p.add_argument("--eval-only", action="store_true",
+                   help="train nothing: test the plugins as built (or as --weights gives them)")
     p.add_argument("--dataset", type=Path, default=None, help="built dataset directory")
     p.add_argument("--raw", type=Path, default=None,
                    help="raw ETH/UCY data to build the default sim dataset from "
@@ -80,10 +86,20 @@ def config_from_args(args: argparse.Namespace) -> object:
         imputer=args.imputer, predictor=args.predictor, corrector=corrector,
         imputer_options=options["imputer"], corrector_options=options["corrector"],
         predictor_options=options["predictor"], profile=args.profile,
-        folds=args.folds or FOLDS, seed=args.seed, dataset=args.dataset, raw=args.raw,
-        out=args.out, workers=args.workers, threads=args.threads, lr=args.lr,
-        device=args.device, progress=not args.no_progress,
+        folds=args.folds or _weights_folds(args.weights) or FOLDS, seed=args.seed,
+        dataset=args.dataset, raw=args.raw, out=args.out, workers=args.workers,
+        threads=args.threads, lr=args.lr, device=args.device, progress=not args.no_progress,
+        weights=args.weights, eval_only=args.eval_only,
     )
+
+
+def _weights_folds(weights: Path | None) -> list[str] | None:
+    """The folds a --weights file or directory covers (None without one)."""
+    if weights is None:
+        return None
+    from t2fpv_bench.weights import weights_by_fold
+
+    return list(weights_by_fold(weights, None))
 
 
 def handle(args: argparse.Namespace) -> int:

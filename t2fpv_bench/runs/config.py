@@ -43,6 +43,11 @@ class RunConfig:
     lr: float | None = None
     device: str = "cpu"
     progress: bool = True
+    #: A weights file or a directory of ``<fold>.pt`` (:mod:`t2fpv_bench.weights`): the torch
+    #: plugins are loaded from it and only tested (implies ``eval_only``).
+    weights: Path | None = None
+    #: Train nothing: test the plugins as built (or as loaded from ``weights``).
+    eval_only: bool = False
 
     def __post_init__(self) -> None:
         for name in ("imputer_options", "corrector_options", "predictor_options"):

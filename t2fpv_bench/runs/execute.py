@@ -28,6 +28,7 @@ from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
 from t2fpv_bench.training.loop import StageSettings, TrainingFailed
 from t2fpv_bench.training.profiles import Profile, get_profile
 from t2fpv_bench.training.provenance import code_version, environment
+from t2fpv_bench.weights import Weights, weights_by_fold
 
 
 def run_dir_name(imputer: str, corrector: str | None, predictor: str, profile: str,
@@ -43,9 +44,44 @@ def default_run_dir(config: RunConfig) -> Path:
     """Where a run writes when ``config.out`` is None (needs the plugins to be loadable)."""
     if config.out is not None:
         return Path(config.out)
-    plugins = PluginSet.load(config)
+    plugins = _plugins(config, _given_weights(config, list(config.folds)))
     profile = _profile(config)
-    return Path("runs") / _name(plugins, profile, config.seed)
+    return Path("runs") / _name(plugins, profile, config.seed, _eval_only(config))
+
+
+def _eval_only(config: RunConfig) -> bool:
+    return bool(config.eval_only or config.weights is not None)
+
+
+def _given_weights(config: RunConfig, folds: list[str]) -> dict[str, Weights] | None:
+    return None if config.weights is None else weights_by_fold(config.weights, folds)
+
+
+def _plugins(config: RunConfig, given: dict[str, Weights] | None) -> PluginSet:
+    """The run's plugins; with weights, each torch plugin the weights hold is built with the
+    configuration saved there (options given as well must agree with it)."""
+    plugins = PluginSet.load(config)
+    if not given:
+        return plugins
+    options = {kind: dict(plugins.options[kind]) for kind in plugins.options}
+    for kind in options:
+        saved = {w.fold: w.config(kind) for w in given.values() if w.config(kind) is not None}
+        if not saved:
+            continue
+        first_fold, config_ = next(iter(saved.items()))
+        for fold, other in saved.items():
+            if plain(other) != plain(config_):
+                raise RunError(f"the {kind} weights of folds {first_fold} and {fold} hold "
+                               "different configurations; one run has one configuration")
+        clash = sorted(k for k, v in options[kind].items()
+                       if k not in config_ or plain(config_[k]) != plain(v))
+        if clash:
+            raise RunError(f"--{kind}-opt {', '.join(clash)}: the {kind} weights were saved "
+                           f"with {', '.join(f'{k}={config_.get(k)!r}' for k in clash)}; "
+                           "leave the option out (the saved configuration is used)")
+        options[kind] = dict(config_)
+    names = {kind: getattr(config, kind) for kind in ("imputer", "corrector", "predictor")}
+    return PluginSet.from_names(names, options)
 
 
 def _profile(config: RunConfig) -> Profile:
@@ -53,12 +89,12 @@ def _profile(config: RunConfig) -> Profile:
         config.profile)
 
 
-def _name(plugins: PluginSet, profile: Profile, seed: int) -> str:
+def _name(plugins: PluginSet, profile: Profile, seed: int, eval_only: bool = False) -> str:
     tokens = {kind: None if plugins.classes[kind] is None else
               identity_token(plugins.make(kind), plugins.defaults(kind))
               for kind in ("imputer", "corrector", "predictor")}
     return run_dir_name(tokens["imputer"], tokens["corrector"], tokens["predictor"],
-                        profile.name, seed)
+                        "eval" if eval_only else profile.name, seed)
 
 
 def run(config: RunConfig) -> dict[str, Any]:
@@ -74,14 +110,21 @@ def run(config: RunConfig) -> dict[str, Any]:
         raise RunError(f"unknown fold {', '.join(bad) or '(none)'}: expected some of "
                        f"{', '.join(FOLDS)}")
     configure_torch(config.threads)
-    plugins = PluginSet.load(config)
-    device = run_device(config.device, plugins)  # before any file is written
-    name = _name(plugins, profile, config.seed)
+    given = _given_weights(config, folds)  # read and checked before any file is written
+    plugins = _plugins(config, given)
+    device = run_device(config.device, plugins)
+    if given is not None:
+        probe = {kind: plugins.make(kind) for kind in ("imputer", "corrector", "predictor")}
+        for w in given.values():
+            w.check_kinds(probe)
+            for kind in w.plugins:
+                w.load_into(kind, probe[kind])
+    name = _name(plugins, profile, config.seed, _eval_only(config))
     run_dir = Path(config.out) if config.out is not None else Path("runs") / name
     check_output_dir(run_dir, "run directory")  # before the dataset build and any training
     run_dir.mkdir(parents=True, exist_ok=True)
     with run_lock(run_dir):
-        return _run_locked(config, profile, folds, plugins, name, run_dir, device)
+        return _run_locked(config, profile, folds, plugins, name, run_dir, device, given)
 
 
 def run_device(requested: str, plugins: PluginSet) -> str:
@@ -102,7 +145,8 @@ def run_device(requested: str, plugins: PluginSet) -> str:
 
 
 def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: PluginSet,
-                name: str, run_dir: Path, device: str) -> dict[str, Any]:
+                name: str, run_dir: Path, device: str,
+                given: dict[str, Weights] | None) -> dict[str, Any]:
     from t2fpv_bench.dataset.cache import open_dataset
 
     t_start = time.perf_counter()
@@ -121,7 +165,10 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
                           for kind, obj in probe.items()},
         "profile": profile.to_dict(),
         "training": {**settings.to_dict(), "k": K, "selection": "best validation min_ade",
-                     "val_scenes": profile.max_val_scenes},
+                     "val_scenes": profile.max_val_scenes,
+                     # only on eval-only runs, so that other runs keep their fingerprints
+                     **({"eval_only": True, "weights": given is not None}
+                        if _eval_only(config) else {})},
         "seed": int(config.seed),
         "device": device,
         "dataset": {"content_hash": ds.content_hash, "source": ds.source},
@@ -152,15 +199,16 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
         folds_requested=folds,
     )
     runner = FoldRunner(plugins, ds, profile, settings, config.seed, run_dir, fingerprint,
-                        config.progress, device)
+                        config.progress, device, eval_only=_eval_only(config), weights=given)
     results: dict[str, FoldRecord] = {}
     for fold in FOLDS:  # keep finished folds from earlier invocations (other --folds)
         done = _finished_fold(run_dir, fold, fingerprint)
-        if done is not None:
+        if done is not None and (given is None or fold not in given
+                                 or _weights_sha(done) == given[fold].sha256):
             results[fold] = done
     path = run_dir / "result.json"
     todo = [f for f in folds if f not in results]
-    if todo and (config.progress or profile.name == "paper"):
+    if todo and not _eval_only(config) and (config.progress or profile.name == "paper"):
         record.estimate = _estimate(plugins, ds, profile, todo, settings, config, device)
     try:
         for fold in folds:
@@ -209,6 +257,11 @@ def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
             print("  the paper profile is the full reference budget; --profile quick gives "
                   "comparable numbers in a fraction of the time", file=sys.stderr)
     return est
+
+
+def _weights_sha(record: FoldRecord) -> str | None:
+    weights = record.training.get("weights")
+    return weights.get("sha256") if isinstance(weights, dict) else None
 
 
 def _finished_fold(run_dir: Path, fold: str, fingerprint: str) -> FoldRecord | None:

@@ -24,6 +24,7 @@ from t2fpv_bench.runs.stages import (
 from t2fpv_bench.training.checkpoint import seed_everything
 from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
 from t2fpv_bench.training.profiles import Profile
+from t2fpv_bench.weights import Weights, save_weights
 
 
 class FoldRunner:
@@ -31,7 +32,8 @@ class FoldRunner:
 
     def __init__(self, plugins: PluginSet, ds: Any, profile: Profile, settings: StageSettings,
                  seed: int, run_dir: Path, fingerprint: str, progress: bool,
-                 device: str = "cpu") -> None:
+                 device: str = "cpu", eval_only: bool = False,
+                 weights: dict[str, Weights] | None = None) -> None:
         self.plugins = plugins
         self.ds = ds
         self.profile = profile
@@ -41,6 +43,8 @@ class FoldRunner:
         self.fingerprint = fingerprint
         self.progress = progress
         self.device = device
+        self.eval_only = eval_only
+        self.weights = weights or {}
 
     def run_fold(self, fold: str) -> tuple[FoldRecord, dict[str, Any]]:
         """Train (or resume) and test one fold; return its record and the ``folds/<fold>.json``
@@ -49,10 +53,13 @@ class FoldRunner:
         from t2fpv_bench.pipeline import impute_history, run_inference
         from t2fpv_bench.predictions import read_predictions, score_split, write_predictions
 
+        given = self.weights.get(fold)
         seed_everything(self.seed)
         imputer = self._to_device(self.plugins.make("imputer"))
         imputer_stage = None
-        if trainable(imputer):
+        if given is not None and "imputer" in given.plugins:
+            given.load_into("imputer", imputer)
+        elif trainable(imputer) and not self.eval_only:
             imputer_stage = train_imputer(self.ds, fold, self.profile, self.seed, imputer,
                                           cache_root(), self.progress, self.device)
         if is_torch_module(imputer):
@@ -61,9 +68,18 @@ class FoldRunner:
         seed_everything(self.seed)  # same start whether or not the imputer came from cache
         corrector = self._to_device(self.plugins.make("corrector"))
         predictor = self._to_device(self.plugins.make("predictor"))
+        plugins = {"imputer": imputer, "corrector": corrector, "predictor": predictor}
 
         stage: dict[str, Any] = {"trained": False}
-        if trainable(corrector) or trainable(predictor):
+        if self.eval_only:
+            if given is not None:
+                given.check_kinds(plugins)
+                for kind in ("corrector", "predictor"):
+                    if kind in given.plugins:
+                        given.load_into(kind, plugins[kind])
+            stage = {"trained": False, "eval_only": True,
+                     "weights": None if given is None else given.describe()}
+        elif trainable(corrector) or trainable(predictor):
             result = train_predictor(
                 self.ds, fold, self.profile, self.seed, self.settings, imputer, corrector,
                 predictor, self.run_dir / "checkpoints" / f"{fold}.pt", self.fingerprint,
@@ -74,6 +90,8 @@ class FoldRunner:
             stage = {"trained": True, "best_epoch": result.best_epoch,
                      "best_val_min_ade": result.best_score, "epochs": result.epoch_log,
                      "train_time_s": result.train_time_s}
+        if not self.eval_only:
+            stage.update(self._save_weights(fold, plugins, stage.get("best_epoch")))
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")
@@ -125,6 +143,21 @@ class FoldRunner:
             predictions_sha256=sha256_file(self.run_dir / pred_rel),
         )
         return record, {"fingerprint": self.fingerprint, **record.to_dict()}
+
+    def _save_weights(self, fold: str, plugins: dict[str, Any],
+                      best_epoch: int | None) -> dict[str, Any]:
+        """Write ``weights/<fold>.pt`` (every trained plugin, as tested); return the stage
+        fields that name it (none when nothing was trained)."""
+        trained = {kind: obj for kind, obj in plugins.items() if trainable(obj)}
+        if not trained:
+            return {}
+        rel = Path("weights") / f"{fold}.pt"
+        save_weights(self.run_dir / rel, trained, fold, self.ds.content_hash,
+                     {"run": self.run_dir.name, "seed": self.seed,
+                      "profile": self.profile.name, "best_epoch": best_epoch,
+                      "fingerprint": self.fingerprint})
+        return {"weights_file": rel.as_posix(),
+                "weights_sha256": sha256_file(self.run_dir / rel)}
 
     def _to_device(self, obj: Any) -> Any:
         if obj is not None and is_torch_module(obj) and self.device != "cpu":
