@@ -101,6 +101,10 @@ PLUGIN = textwrap.dedent(
     class Learned(torch.nn.Module, Predictor):
         name = "learned"
 
+        def __init__(self):
+            super().__init__()
+            self.scale = torch.nn.Parameter(torch.ones(()))
+
         def predict(self, batch, history, k=20, seed=0):
             return history[:, -1][:, None, None].repeat(1, k, 12, 1)
     '''
@@ -254,7 +258,7 @@ def test_predict_errors(dataset: Path, tmp_path: Path, capsys) -> None:
     err = _error(capsys, *base, "--imputer", "nonexistent", "--predictor", "evalplug_mod:NoisyCV")
     assert "nonexistent" in err
     err = _error(capsys, *base, "--imputer", "linear", "--predictor", "evalplug_mod:Learned")
-    assert "trainable" in err and "t2fpv-bench run" in err
+    assert "trainable" in err and "--weights" in err and "t2fpv-bench run" in err
     assert not (tmp_path / "x").exists()
 
 

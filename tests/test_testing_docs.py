@@ -1,4 +1,5 @@
-"""The worked example in docs/plugins.md is real code that passes the conformance kit."""
+"""The worked examples in docs/plugins.md are real code: the plugins pass the conformance kit,
+and the predictions-file example writes a file that scores as `predict` scores the same model."""
 
 from __future__ import annotations
 
@@ -6,16 +7,28 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
+from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.evaluation import evaluate, predict
+from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.testing import check_imputer, check_predictor, make_batch
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "plugins.md"
 
 
+PREDICTIONS_EXAMPLE = "# predictions_example.py"
+
+
+def _blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
+
+
 def _doc_namespace() -> dict:
-    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
-    code = [b for b in blocks if "my_plugins" not in b]  # the test block imports the package
+    # the test block imports the package; the predictions example is a script of its own
+    code = [b for b in _blocks() if "my_plugins" not in b
+            and not b.startswith(PREDICTIONS_EXAMPLE)]
     assert len(code) == 2
     ns: dict = {"__name__": "docs_plugins_example"}
     for block in code:
@@ -43,3 +56,22 @@ def test_documented_plugins_conform_and_work() -> None:
                                              dtype=torch.float32))
     loss.backward()
     assert loss.ndim == 0 and model.net[0].weight.grad is not None
+
+
+def test_documented_predictions_file_example_scores_like_predict(tiny_ds, tmp_path,
+                                                                  monkeypatch) -> None:
+    (block,) = [b for b in _blocks() if b.startswith(PREDICTIONS_EXAMPLE)]
+    code = block.replace('"data/t2fpv-eth"', repr(str(tiny_ds)))
+    assert code != block
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, str(DOC), "exec"), {"__name__": "docs_predictions_example"})  # noqa: S102
+    ds = Dataset.open(tiny_ds)
+    mine = evaluate(tmp_path / "my-method.npz", ds)
+    assert mine["all_folds"] and mine["metadata"]["method"] == "constant velocity"
+    # the same model as a plugin (linear imputer + constant velocity), through predict
+    predict(ds, "linear", "tests.support:ConstantVelocity", out=tmp_path / "cv.npz")
+    ref = evaluate(tmp_path / "cv.npz", ds)
+    for fold in FOLDS:
+        for metric in ("min_ade", "min_fde", "det_min_ade", "ego_min_fde"):
+            assert mine["folds"][fold][metric] == pytest.approx(ref["folds"][fold][metric],
+                                                                rel=1e-6, abs=1e-6)
