@@ -23,8 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="train + test an imputer [+ CoFE] + predictor over the leave-one-out folds",
         description="Train and test one (imputer, corrector, predictor) combination over the "
         "leave-one-out folds under a training profile and seed.  Writes result.json, the test "
-        "predictions and per-epoch checkpoints into the run directory; running the same "
-        "command again resumes an interrupted run.",
+        "predictions, per-epoch checkpoints and the tested weights (weights/<fold>.pt) into "
+        "the run directory; running the same command again resumes an interrupted run.  "
+        "--weights tests given weights instead of training (--eval-only: test untrained).",
     )
     p.add_argument("--imputer", required=True, help="imputer name or pkg.module:Class")
     p.add_argument("--predictor", required=True, help="predictor name or pkg.module:Class")
