@@ -165,3 +165,42 @@ def test_run_refuses_misfitting_weights_before_writing(trained, tiny_ds, tmp_pat
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and needle in err[0], err
         assert not out.exists()
+
+
+def test_every_trained_plugin_round_trips_through_its_weights(tiny_ds, tmp_path,
+                                                              capsys) -> None:
+    plugins = ["--imputer", f"{SUP}:TinyTrainableImputer", "--corrector",
+               f"{SUP}:TinyCorrector", "--predictor", TINY]
+    run_dir = tmp_path / "run"
+    assert cli.main(["run", *plugins, "--profile", "smoke", "--folds", "hotel", "--dataset",
+                     str(tiny_ds), "--out", str(run_dir), "--no-progress", "--json"]) == 0
+    capsys.readouterr()
+    w = read_weights(run_dir / "weights" / "hotel.pt")
+    assert sorted(w.plugins) == ["corrector", "imputer", "predictor"]
+    out = tmp_path / "p.npz"
+    assert cli.main(["predict", *plugins, "--weights", str(run_dir / "weights"), "--seed", "1",
+                     "--dataset", str(tiny_ds), "--out", str(out)]) == 0
+    np.testing.assert_array_equal(read_predictions(out).pred,
+                                  read_predictions(run_dir / "predictions" / "hotel.npz").pred)
+    # a combination without the corrector it was trained with is refused
+    rc = cli.main(["predict", *plugins[:2], *plugins[4:], "--weights",
+                   str(run_dir / "weights"), "--dataset", str(tiny_ds), "--out", str(out),
+                   "--force"])
+    assert rc == 2 and "has no corrector" in capsys.readouterr().err
+
+
+def test_other_weights_into_the_same_run_directory_rescore_the_fold(trained, tiny_ds,
+                                                                    tmp_path, capsys) -> None:
+    out = tmp_path / "r"
+    args = ["run", "--imputer", "linear", "--predictor", TINY, "--dataset", str(tiny_ds),
+            "--out", str(out), "--no-progress", "--json", "--weights"]
+    assert cli.main([*args, str(trained / "weights" / "eth.pt")]) == 0
+    first = json.loads(capsys.readouterr().out)["folds"]["eth"]
+    other = S.TinyPredictor(noise=0.3)
+    with torch.no_grad():
+        other.gain.fill_(2.0)
+    save_weights(tmp_path / "other.pt", {"predictor": other}, "eth")
+    assert cli.main([*args, str(tmp_path / "other.pt")]) == 0
+    second = json.loads(capsys.readouterr().out)["folds"]["eth"]
+    assert second["training"]["weights"]["sha256"] == read_weights(tmp_path / "other.pt").sha256
+    assert second["test"]["min_ade"] != first["test"]["min_ade"]
