@@ -204,3 +204,12 @@ def test_other_weights_into_the_same_run_directory_rescore_the_fold(trained, tin
     second = json.loads(capsys.readouterr().out)["folds"]["eth"]
     assert second["training"]["weights"]["sha256"] == read_weights(tmp_path / "other.pt").sha256
     assert second["test"]["min_ade"] != first["test"]["min_ade"]
+
+
+def test_the_same_weights_give_the_same_bytes(tmp_path) -> None:
+    torch.manual_seed(0)
+    model = S.TinyPredictor(noise=0.3)
+    a = save_weights(tmp_path / "a" / "eth.pt", {"predictor": model}, "eth", "ab" * 32)
+    b = save_weights(tmp_path / "b" / "other-name.pt", {"predictor": model}, "eth", "ab" * 32)
+    assert a.read_bytes() == b.read_bytes()
+    assert read_weights(a).sha256 == read_weights(b).sha256
