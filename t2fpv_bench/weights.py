@@ -85,6 +85,10 @@ class Weights:
                 raise WeightsError(
                     f"{self.path}: holds weights of {kind} {self.plugins[kind]['name']!r}, but "
                     f"the combination has no {kind} (pass the {kind} it was trained with)")
+            if kind in self.plugins and self.plugins[kind]["name"] != _name(obj):
+                raise WeightsError(
+                    f"{self.path}: holds weights of {kind} {self.plugins[kind]['name']!r}, not "
+                    f"of {_name(obj)!r}")
 
     def load_into(self, kind: str, module: Any) -> None:
         """Load the ``kind`` state into ``module`` after checking that it is the same plugin

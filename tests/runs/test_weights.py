@@ -187,6 +187,13 @@ def test_every_trained_plugin_round_trips_through_its_weights(tiny_ds, tmp_path,
                    str(run_dir / "weights"), "--dataset", str(tiny_ds), "--out", str(out),
                    "--force"])
     assert rc == 2 and "has no corrector" in capsys.readouterr().err
+    # nor one with another imputer than the one the weights hold (not silently dropped)
+    rc = cli.main(["predict", "--imputer", "linear", *plugins[2:], "--weights",
+                   str(run_dir / "weights"), "--dataset", str(tiny_ds), "--out", str(out),
+                   "--force"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "holds weights of imputer 'tinyimp', not of 'linear'" in err[0]
 
 
 def test_other_weights_into_the_same_run_directory_rescore_the_fold(trained, tiny_ds,
