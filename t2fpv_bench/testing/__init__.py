@@ -39,6 +39,8 @@ the check's name and says what was expected.  The checks:
                         same seed), and the same for a subset of the scenes
 ``ego_only_scenes``     scenes that hold only their ego
 ``three_valid_points``  detection tracks with only 3 valid points (the dataset minimum)
+``training_spec``       a ``TrainingSpec`` within its own budget; a torch plugin's ``loss()`` is a
+                        finite scalar with a gradient, ``on_epoch_start`` runs
 
 Stochastic predictors cannot be exactly permutation-equivariant (the noise drawn for a row
 moves with the row), so for them the two permutation checks compare each agent's sample mean
