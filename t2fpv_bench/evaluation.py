@@ -20,7 +20,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,11 +33,15 @@ from t2fpv_bench.metrics import SLICES, fold_average
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.tables import Table
 
+if TYPE_CHECKING:
+    from t2fpv_bench.weights import Weights
+
 #: ``format`` field of the metadata :func:`predict` writes.
 PREDICTIONS_FORMAT = "t2fpv-bench-predictions"
 
 
-def instantiate(kind: str, name: str, weights: Any = None) -> tuple[Any, dict[str, Any]]:
+def instantiate(kind: str, name: str,
+                weights: Weights | None = None) -> tuple[Any, dict[str, Any]]:
     """Load a plugin through the registry and construct it: a torch plugin that ``weights`` (a
     :class:`~t2fpv_bench.weights.Weights`) holds with the configuration and state saved there,
     any other with its defaults; a trainable plugin without weights is refused.  Return it and
