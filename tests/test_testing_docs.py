@@ -14,11 +14,13 @@ from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.evaluation import evaluate, predict
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.testing import check_imputer, check_predictor, make_batch
+from t2fpv_bench.weights import read_weights
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "plugins.md"
 
 
 PREDICTIONS_EXAMPLE = "# predictions_example.py"
+WEIGHTS_EXAMPLE = "# weights_example.py"
 
 
 def _blocks() -> list[str]:
@@ -28,7 +30,7 @@ def _blocks() -> list[str]:
 def _doc_namespace() -> dict:
     # the test block imports the package; the predictions example is a script of its own
     code = [b for b in _blocks() if "my_plugins" not in b
-            and not b.startswith(PREDICTIONS_EXAMPLE)]
+            and not b.startswith((PREDICTIONS_EXAMPLE, WEIGHTS_EXAMPLE))]
     assert len(code) == 2
     ns: dict = {"__name__": "docs_plugins_example"}
     for block in code:
@@ -75,3 +77,17 @@ def test_documented_predictions_file_example_scores_like_predict(tiny_ds, tmp_pa
         for metric in ("min_ade", "min_fde", "det_min_ade", "ego_min_fde"):
             assert mine["folds"][fold][metric] == pytest.approx(ref["folds"][fold][metric],
                                                                 rel=1e-6, abs=1e-6)
+
+
+def test_documented_weights_example_writes_a_loadable_file(tmp_path, monkeypatch) -> None:
+    ns = _doc_namespace()
+    (block,) = [b for b in _blocks() if b.startswith(WEIGHTS_EXAMPLE)]
+    torch.manual_seed(5)
+    published = ns["ResidualPredictor"](hidden=32, latent=8).state_dict()
+    monkeypatch.chdir(tmp_path)
+    exec(compile(block, str(DOC), "exec"), {**ns, "published_state_dict": published})  # noqa: S102
+    weights = read_weights(tmp_path / "eth.pt")
+    assert weights.fold == "eth" and weights.config("predictor") == {"hidden": 32, "latent": 8}
+    model = ns["ResidualPredictor"]()
+    weights.load_into("predictor", model)
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in published.items())
