@@ -23,7 +23,7 @@ LAYERS = {
     **dict.fromkeys(("dataset.build", "dataset.cache"), 5),
     **dict.fromkeys(("api", "nn", "registry", "imputers", "correctors", "predictors",
                      "pipeline", "testing"), 6),
-    **dict.fromkeys(("metrics", "predictions", "evaluation"), 7),
+    **dict.fromkeys(("metrics", "predictions", "evaluation", "weights"), 7),
     **dict.fromkeys(("training", "runs", "grid", "reports", "leaderboard"), 8),
     **dict.fromkeys(("commands", "cli", "__main__"), 9),
 }
