@@ -5,16 +5,19 @@ table3.tex (the paper's Table III layout, ours beside the paper's) into --out, a
 temporary directory renamed into place).  Entries are ranked by average minADE only against
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
-naming the file and field.  The ranking is also printed (--format; --format csv prints exactly
-leaderboard.csv, --format json and --json exactly leaderboard.json's content).
+naming the file and field.  An --out directory that already holds files is replaced only with
+--force.  The ranking is also printed (--format; --format csv prints exactly leaderboard.csv,
+--format json and --json exactly leaderboard.json's content).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from t2fpv_bench.commands import add_output_arguments
+from t2fpv_bench.errors import OutputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("submissions", nargs="?", default="submissions", metavar="DIR",
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the pages of an --out directory that already holds files")
     add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
@@ -39,8 +44,12 @@ def run(args: argparse.Namespace) -> int:
     )
     from t2fpv_bench.reports.submissions import load_entries
 
-    groups = write_leaderboard(load_entries(args.submissions), args.out,
-                               source=args.submissions)
+    entries = load_entries(args.submissions)  # a bad entry is named before --out is looked at
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise OutputError(f"leaderboard directory {out} already holds files (pass --force to "
+                          "replace them)")
+    groups = write_leaderboard(entries, out, source=args.submissions)
     if args.json or args.format == "json":
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
         return 0

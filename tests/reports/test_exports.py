@@ -97,7 +97,8 @@ def test_cli_formats_print_the_written_files(subs: Path, tmp_path: Path, capsys)
     out = tmp_path / "results"
     assert cli.main(["leaderboard", str(subs), "--out", str(out), "--format", "csv"]) == 0
     assert capsys.readouterr().out == (out / "leaderboard.csv").read_text()
-    assert cli.main(["leaderboard", str(subs), "--out", str(out), "--format", "json"]) == 0
+    assert cli.main(["leaderboard", str(subs), "--out", str(out), "--format", "json",
+                     "--force"]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(
         (out / "leaderboard.json").read_text())
 
