@@ -1,0 +1,188 @@
+"""EgoFix: a corrector that learns what the ego's camera geometry reveals about FPV errors.
+
+Not from the paper: a small, fast alternative to CoFE (:mod:`t2fpv_bench.correctors.cofe`).
+The first-person-view errors of the T2FPV-ETH histories are not random: a new track starts with
+a lag (its first step is short), and the simulated detector's range is biased long at close
+range.  Both depend on where the point lies relative to the ego's camera, which the inference
+batch already holds (row 0 of every scene is the ego, with its own history and heading).  CoFE
+cannot use this: it sees one row's displacements and anchors them at the first imputed point.
+
+Per non-ego row, EgoFix builds one feature vector from its 8 imputed steps and passes it through
+an MLP (``Linear + LayerNorm + leaky ReLU``, hidden 128, two hidden layers) that returns 8 points:
+
+* frame: the ego's camera at the last observed step (origin the ego's position at t = 8, x along
+  its heading); with ``"ego"`` left out of ``inputs``, the row's mean observed point with the
+  world's axes (the ego's pose then stays unseen);
+* ``"track"`` (always): the imputed points in that frame (scaled by :data:`SCALE`), the valid
+  mask, and each step's place relative to the observed points (before the first, between, after
+  the last: missing points are mostly extrapolated);
+* ``"ego"``: the ego's own history in that frame and its heading at every step (cos, sin of the
+  angle relative to the frame);
+* ``"geometry"``: range (scaled) and bearing (cos, sin) of every point from the ego's camera at
+  that step, the quantities a detector's errors depend on.
+
+``output="residual"`` (default) adds the MLP's output to the imputed points (anchored at the
+imputer's fill); ``output="absolute"`` takes it as the points themselves (unanchored).
+``replace="missing"`` (default) replaces only missing points (``keeps_observed``);
+``replace="all"`` lets it correct observed points too.  Ego rows are always returned unchanged.
+
+Loss: the mean Euclidean distance to the ground-truth history over the points it replaces (the
+history-error metric itself).  Trainable parameters with the defaults: 32,528 (25,360 with ``inputs="track"``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor, nn
+
+from t2fpv_bench.api import Corrector, TrainingSpec
+from t2fpv_bench.batch import OBS_LEN, SceneBatch, TrainingBatch
+from t2fpv_bench.nn import MLP
+
+#: Metres per unit of the network's position inputs and outputs.
+SCALE = 5.0
+#: Feature groups a model can be given; ``"track"`` is always one of them.
+INPUT_GROUPS = ("track", "ego", "geometry")
+#: Features per history step of each group.
+GROUP_WIDTH = {"track": 6, "ego": 4, "geometry": 3}
+OUTPUTS = ("residual", "absolute")
+REPLACE = ("missing", "all")
+
+
+def parse_inputs(inputs: str) -> tuple[str, ...]:
+    """The feature groups of an ``inputs`` option such as ``"track+ego"``, in canonical order."""
+    groups = {g.strip() for g in str(inputs).split("+") if g.strip()}
+    unknown = sorted(groups - set(INPUT_GROUPS))
+    if unknown or "track" not in groups:
+        raise ValueError(f"EgoFix inputs must be '+'-joined groups of {INPUT_GROUPS} including "
+                         f"'track', got {inputs!r}")
+    return tuple(g for g in INPUT_GROUPS if g in groups)
+
+
+class EgoFix(nn.Module, Corrector):
+    """MLP over a row's imputed history in the ego's camera frame, with the ego's pose and the
+    range and bearing of every point; corrects the missing (or all) points of detection rows."""
+
+    name: ClassVar[str] = "egofix"
+    version: ClassVar[str] = "1.0"
+    api_version: ClassVar[int] = 1
+    keeps_observed: ClassVar[bool] = True
+    keeps_ego: ClassVar[bool] = True
+    training_spec: ClassVar[TrainingSpec] = TrainingSpec(optimizer="Adam", lr=1e-3,
+                                                    weight_decay=0.0, epochs=50)
+
+    def __init__(self, inputs: str = "track+ego+geometry", output: str = "residual",
+                 replace: str = "missing", hidden_size: int = 128) -> None:
+        super().__init__()
+        if output not in OUTPUTS:
+            raise ValueError(f"EgoFix output must be one of {OUTPUTS}, got {output!r}")
+        if replace not in REPLACE:
+            raise ValueError(f"EgoFix replace must be one of {REPLACE}, got {replace!r}")
+        if not 1 <= int(hidden_size) <= 4096:
+            raise ValueError(f"EgoFix hidden_size must lie in [1, 4096], got {hidden_size!r}")
+        self.groups = parse_inputs(inputs)
+        self.inputs = "+".join(self.groups)
+        self.output = output
+        self.replace = replace
+        self.hidden_size = int(hidden_size)
+        # an instance that corrects observed points must not promise to keep them
+        self.keeps_observed = replace == "missing"
+        width = OBS_LEN * sum(GROUP_WIDTH[g] for g in self.groups)
+        self.net = MLP([width, self.hidden_size, self.hidden_size, OBS_LEN * 2])
+
+    def get_config(self) -> dict[str, Any]:
+        """The constructor arguments (recorded in every result record)."""
+        return {"inputs": self.inputs, "output": self.output, "replace": self.replace,
+                "hidden_size": self.hidden_size}
+
+    # ------------------------------------------------------------------ plugin API
+
+    def correct(self, batch: SceneBatch, history: Any) -> Tensor:
+        """Corrected history [A, 8, 2]: EgoFix's points where it replaces, the input elsewhere."""
+        with torch.no_grad():
+            return self._corrected(batch, self._tensor(history))[0]
+
+    def loss(self, batch: TrainingBatch, history: Any) -> tuple[Tensor, Tensor]:
+        """``(loss, corrected history)``: mean distance to the GT over the replaced points."""
+        out, replaced = self._corrected(batch, self._tensor(history))
+        gt = self._tensor(batch.gt_hist)
+        dist = torch.sqrt((out - gt).pow(2).sum(-1) + 1e-9)  # [A, 8]
+        n = replaced.sum()
+        loss = (dist * replaced).sum() / n.clamp(min=1)
+        return loss, out
+
+    # ------------------------------------------------------------------ internals
+
+    def _corrected(self, batch: SceneBatch, hist: Tensor) -> tuple[Tensor, Tensor]:
+        """The merged history [A, 8, 2] and the mask of replaced points [A, 8]."""
+        valid = self._tensor(batch.valid).bool()
+        is_ego = self._tensor(batch.is_ego).bool()
+        feats, origin, rot = self.features(batch, hist)
+        raw = self.net(feats).view(-1, OBS_LEN, 2)
+        if self.output == "residual":
+            local = _rotate(hist - origin[:, None], rot, inverse=True) / SCALE + raw
+        else:
+            local = raw
+        points = origin[:, None] + _rotate(local * SCALE, rot)
+        replaced = ~is_ego[:, None] & (~valid if self.replace == "missing" else
+                                       torch.ones_like(valid))
+        return torch.where(replaced[..., None], points, hist), replaced
+
+    def features(self, batch: SceneBatch, hist: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Per-row input vectors [A, F], the frame's origin [A, 2] and its (cos, sin) [A, 2]."""
+        valid = self._tensor(batch.valid).bool()
+        start = self._tensor(batch.scene_start).long()
+        counts = start[1:] - start[:-1]
+        ego_row = torch.repeat_interleave(start[:-1], counts)  # [A] the scene's ego row
+        ego_hist = hist[ego_row]  # [A, 8, 2] (ego points are always observed)
+        heading = self._tensor(batch.heading)
+        ego_head = torch.nan_to_num(heading[ego_row])  # [A, 8]
+        vf = valid.to(hist.dtype)
+        if "ego" in self.groups:
+            origin = ego_hist[:, -1]
+            angle = ego_head[:, -1]
+        else:
+            n = vf.sum(1, keepdim=True).clamp(min=1)
+            origin = (torch.nan_to_num(hist) * vf[..., None]).sum(1) / n
+            angle = torch.zeros_like(origin[:, 0])
+        rot = torch.stack([torch.cos(angle), torch.sin(angle)], dim=-1)
+        local = _rotate(hist - origin[:, None], rot, inverse=True) / SCALE
+        # where each step lies relative to the observed ones
+        steps = torch.arange(OBS_LEN, device=hist.device)
+        any_valid = valid.any(1, keepdim=True)
+        first = torch.where(any_valid, valid.int().argmax(1, keepdim=True), OBS_LEN)
+        last = torch.where(any_valid, OBS_LEN - 1 - valid.flip(1).int().argmax(1, keepdim=True),
+                           -1)
+        before = (steps < first).to(hist.dtype)
+        after = (steps > last).to(hist.dtype)
+        between = (~valid).to(hist.dtype) * (1 - before) * (1 - after)
+        parts = [local, vf[..., None], before[..., None], between[..., None], after[..., None]]
+        if "ego" in self.groups:
+            rel = ego_head - angle[:, None]
+            parts += [_rotate(ego_hist - origin[:, None], rot, inverse=True) / SCALE,
+                      torch.cos(rel)[..., None], torch.sin(rel)[..., None]]
+        if "geometry" in self.groups:
+            d = hist - ego_hist  # [A, 8, 2] from the ego's camera at each step
+            rng = torch.sqrt(d.pow(2).sum(-1) + 1e-12)
+            bearing = torch.atan2(d[..., 1], d[..., 0]) - ego_head
+            parts += [(rng / SCALE)[..., None], torch.cos(bearing)[..., None],
+                      torch.sin(bearing)[..., None]]
+        feats = torch.cat(parts, dim=-1).flatten(1)
+        return torch.nan_to_num(feats), origin, rot
+
+    def _tensor(self, x: Any) -> Tensor:
+        p = self.net.first.weight
+        t = torch.as_tensor(x, device=p.device)
+        return t.to(p.dtype) if t.is_floating_point() else t
+
+
+def _rotate(xy: Tensor, rot: Tensor, inverse: bool = False) -> Tensor:
+    """Rotate points ``xy`` [A, T, 2] by the per-row angle given as (cos, sin) ``rot`` [A, 2]
+    (by minus the angle when ``inverse``)."""
+    c, s = rot[:, None, 0], rot[:, None, 1]
+    if inverse:
+        s = -s
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
