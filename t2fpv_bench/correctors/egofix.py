@@ -25,9 +25,12 @@ an MLP (``Linear + LayerNorm + leaky ReLU``, hidden 128, two hidden layers) that
 imputer's fill); ``output="absolute"`` takes it as the points themselves (unanchored).
 ``replace="missing"`` (default) replaces only missing points (``keeps_observed``);
 ``replace="all"`` lets it correct observed points too.  Ego rows are always returned unchanged.
+Trained jointly with a predictor, the corrected history handed on is detached (EgoFix learns from
+its own loss only, like the faithful CoFE) unless ``e2e=True``.
 
 Loss: the mean Euclidean distance to the ground-truth history over the points it replaces (the
-history-error metric itself).  Trainable parameters with the defaults: 32,528 (25,360 with ``inputs="track"``).
+history-error metric itself).  Trainable parameters with the defaults: 32,528 (25,360 with
+``inputs="track"``).
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ class EgoFix(nn.Module, Corrector):
                                                     weight_decay=0.0, epochs=50)
 
     def __init__(self, inputs: str = "track+ego+geometry", output: str = "residual",
-                 replace: str = "missing", hidden_size: int = 128) -> None:
+                 replace: str = "missing", hidden_size: int = 128, e2e: bool = False) -> None:
         super().__init__()
         if output not in OUTPUTS:
             raise ValueError(f"EgoFix output must be one of {OUTPUTS}, got {output!r}")
@@ -87,6 +90,9 @@ class EgoFix(nn.Module, Corrector):
         self.output = output
         self.replace = replace
         self.hidden_size = int(hidden_size)
+        if not isinstance(e2e, bool):
+            raise ValueError(f"EgoFix e2e must be true or false, got {e2e!r}")
+        self.e2e = e2e
         # an instance that corrects observed points must not promise to keep them
         self.keeps_observed = replace == "missing"
         width = OBS_LEN * sum(GROUP_WIDTH[g] for g in self.groups)
@@ -95,7 +101,7 @@ class EgoFix(nn.Module, Corrector):
     def get_config(self) -> dict[str, Any]:
         """The constructor arguments (recorded in every result record)."""
         return {"inputs": self.inputs, "output": self.output, "replace": self.replace,
-                "hidden_size": self.hidden_size}
+                "hidden_size": self.hidden_size, "e2e": self.e2e}
 
     # ------------------------------------------------------------------ plugin API
 
@@ -105,13 +111,14 @@ class EgoFix(nn.Module, Corrector):
             return self._corrected(batch, self._tensor(history))[0]
 
     def loss(self, batch: TrainingBatch, history: Any) -> tuple[Tensor, Tensor]:
-        """``(loss, corrected history)``: mean distance to the GT over the replaced points."""
+        """``(loss, corrected history)``: mean distance to the GT over the replaced points; the
+        history carries the graph only with ``e2e``."""
         out, replaced = self._corrected(batch, self._tensor(history))
         gt = self._tensor(batch.gt_hist)
         dist = torch.sqrt((out - gt).pow(2).sum(-1) + 1e-9)  # [A, 8]
         n = replaced.sum()
         loss = (dist * replaced).sum() / n.clamp(min=1)
-        return loss, out
+        return loss, (out if self.e2e else out.detach())
 
     # ------------------------------------------------------------------ internals
 

@@ -36,7 +36,7 @@ def test_parameter_count_follows_the_inputs(inputs: str, width: int) -> None:
     assert count_parameters(EgoFix()) == 32_528
 
 
-@pytest.mark.parametrize("opts", [{}, {"replace": "all"}, {"output": "absolute"},
+@pytest.mark.parametrize("opts", [{}, {"replace": "all"}, {"output": "absolute"}, {"e2e": True},
                                   {"inputs": "track"}, {"inputs": "track+ego"}])
 def test_registered_and_conforms(opts: dict) -> None:
     assert load_plugin("corrector", "egofix") is EgoFix
@@ -45,7 +45,7 @@ def test_registered_and_conforms(opts: dict) -> None:
 
 def test_bad_options_are_refused() -> None:
     for opts in ({"inputs": "ego"}, {"inputs": "track+score"}, {"output": "anchored"},
-                 {"replace": "some"}, {"hidden_size": 0}):
+                 {"replace": "some"}, {"hidden_size": 0}, {"e2e": "yes"}):
         with pytest.raises(ValueError, match="EgoFix"):
             EgoFix(**opts)
     assert parse_inputs("geometry + track") == ("track", "geometry")
@@ -119,8 +119,9 @@ def test_loss_is_the_mean_distance_over_replaced_points() -> None:
     missing = ~batch.valid[1]
     expected = (out[1][missing] - batch.gt_hist[1][missing]).norm(dim=-1).mean()
     torch.testing.assert_close(loss, expected, rtol=1e-5, atol=1e-6)
-    loss_all, out_all = EgoFix(replace="all").loss(batch, hist)
-    assert loss_all.requires_grad and out_all.requires_grad
+    assert loss.requires_grad and not out.requires_grad  # detached unless e2e
+    loss_e2e, out_e2e = EgoFix(e2e=True).loss(batch, hist)
+    assert loss_e2e.requires_grad and out_e2e.requires_grad
 
 
 def _rigid(batch: SceneBatch, hist: torch.Tensor, angle: float, shift: tuple[float, float]):
@@ -162,7 +163,8 @@ def test_track_only_sees_no_ego_pose() -> None:
     torch.testing.assert_close(a[~ego], b[~ego])
     torch.manual_seed(0)
     full = EgoFix()  # with the ego's pose, moving the ego moves the correction
-    assert not torch.allclose(full.correct(batch, hist)[~ego], full.correct(moved, moved_hist)[~ego])
+    assert not torch.allclose(full.correct(batch, hist)[~ego],
+                              full.correct(moved, moved_hist)[~ego])
 
 
 def _biased_batch(seed: int) -> tuple[TrainingBatch, torch.Tensor]:
