@@ -205,3 +205,24 @@ def test_learns_a_bias_in_the_camera_frame() -> None:
         with torch.no_grad():
             errors[inputs] = float(model.loss(test, test_hist)[0])
     assert errors["track+ego"] < 0.25 and errors["track"] > 0.45, errors
+
+
+def test_residual_output_is_anchored_at_the_fill_absolute_is_not() -> None:
+    # with the last layer zeroed, "residual" returns the imputer's fill and "absolute" puts every
+    # replaced point at the frame's origin (the ego's last position): catches the two swapped
+    batch, hist = _setup()
+    ego = batch.is_ego.bool()
+    for output in ("residual", "absolute"):
+        model = EgoFix(output=output)
+        last = model.net[-1]
+        torch.nn.init.zeros_(last.weight)
+        torch.nn.init.zeros_(last.bias)
+        out = model.correct(batch, hist)
+        if output == "residual":
+            torch.testing.assert_close(out, hist, rtol=0, atol=1e-5)
+        else:
+            start = batch.scene_start
+            ego_row = torch.repeat_interleave(start[:-1], start[1:] - start[:-1])
+            missing = ~batch.valid.bool() & ~ego[:, None]
+            expected = hist[ego_row, -1][:, None].expand(-1, 8, -1)[missing]
+            torch.testing.assert_close(out[missing], expected, rtol=0, atol=1e-5)
