@@ -11,6 +11,8 @@ from tests.test_registry import fake_dist, unique
 PAPER_BUILTINS = {("imputer", "linear"), ("imputer", "smooth"), ("imputer", "naomi"),
                   ("corrector", "cofe"), ("predictor", "vrnn"), ("predictor", "avrnn"),
                   ("predictor", "sgnet")}
+#: Built-ins beyond the paper's (docs/egofix.md).
+EXTRA_BUILTINS = {("corrector", "egofix")}
 
 
 @parametrize_builtins()
@@ -18,8 +20,8 @@ def test_builtin_conforms(check) -> None:
     check()
 
 
-def test_all_seven_paper_builtins_are_registered() -> None:
-    assert {(kind, name) for kind, name, _ in builtin_plugins()} == PAPER_BUILTINS
+def test_the_seven_paper_builtins_and_egofix_are_registered() -> None:
+    assert {(kind, name) for kind, name, _ in builtin_plugins()} == PAPER_BUILTINS | EXTRA_BUILTINS
 
 
 def test_a_new_builtin_needs_only_its_module_and_entry_point(tmp_path, monkeypatch) -> None:
