@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -9,20 +10,42 @@ from pathlib import Path
 
 from t2fpv_bench.errors import OutputError, os_error_line
 
+#: Bytes of the target's name kept in a temporary sibling's name (the rest is a short tag), so
+#: that the sibling of any legal name (up to 255 bytes) is itself a legal name.
+TEMP_NAME_PREFIX_BYTES = 64
+_serial = itertools.count()
+
+
+def temp_sibling(path: str | os.PathLike[str], tag: str = "tmp") -> Path:
+    """A hidden name next to ``path`` for a temporary file or directory: at most
+    :data:`TEMP_NAME_PREFIX_BYTES` bytes of ``path``'s name, ``tag``, the process id and a
+    per-process serial (two in one process never collide)."""
+    path = Path(path)
+    prefix = path.name.encode("utf-8", "surrogateescape")[:TEMP_NAME_PREFIX_BYTES].decode(
+        "utf-8", "ignore")
+    return path.with_name(f".{prefix}.{tag}-{os.getpid()}-{next(_serial)}")
+
 
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; on success it replaces ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left as it was.  The parent
-    directory is created if needed.
+    On any exception the temporary file is removed and ``path`` is left as it was; an
+    ``OSError`` about the temporary file names ``path`` instead (the temporary name is never
+    shown).  The parent directory is created if needed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temp_sibling(path)
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.filename == str(tmp):
+            exc.filename = str(path)
+            if exc.filename2 == str(path):
+                exc.filename2 = None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
 

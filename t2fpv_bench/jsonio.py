@@ -42,9 +42,38 @@ def write_json_atomic(obj: Any, path: Path) -> None:
 
 
 def read_json(path: Path) -> Any:
-    """Read a JSON file."""
+    """Read a strict JSON file: ``NaN``, ``Infinity`` and numbers too large for a float
+    (``1e999``) are refused (``ValueError`` naming the token)."""
     with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+        return json.load(fh, parse_constant=_refuse_constant, parse_float=_finite_float)
+
+
+def _refuse_constant(token: str) -> Any:
+    raise ValueError(f"{token} is not a finite number (strict JSON holds none)")
+
+
+def _finite_float(token: str) -> float:
+    value = float(token)
+    if not math.isfinite(value):
+        raise ValueError(f"{token} is not a finite number (too large for a float)")
+    return value
+
+
+def nonfinite_path(obj: Any, where: str = "") -> str | None:
+    """The path (``a/0/b``) of the first non-finite float in ``obj``, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else (where or "(top level)")
+    if isinstance(obj, dict):
+        items: Any = obj.items()
+    elif isinstance(obj, (list, tuple)):
+        items = enumerate(obj)
+    else:
+        return None
+    for k, v in items:
+        found = nonfinite_path(v, f"{where}/{k}".lstrip("/"))
+        if found:
+            return found
+    return None
 
 
 def plain(value: Any) -> Any:
@@ -61,8 +90,13 @@ def content_sha256(value: Any) -> str:
 
 def schema_problem(obj: Any, schema: dict[str, Any]) -> str | None:
     """``field <path>: <message>`` for the first place (in path order) where ``obj`` breaks
-    the JSON Schema ``schema`` (draft 2020-12, formats checked), or None when it conforms."""
+    the JSON Schema ``schema`` (draft 2020-12, formats checked; every number must be finite),
+    or None when it conforms."""
     import jsonschema
+
+    bad = nonfinite_path(obj)
+    if bad:
+        return f"field {bad}: not a finite number"
 
     validator = jsonschema.Draft202012Validator(
         schema, format_checker=jsonschema.Draft202012Validator.FORMAT_CHECKER)

@@ -5,7 +5,8 @@ table3.tex (the paper's Table III layout, ours beside the paper's) into --out, a
 temporary directory renamed into place).  Entries are ranked by average minADE only against
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
-naming the file and field.  The ranking is also printed (--format, --json).
+naming the file and field.  A DIR without entries never replaces a leaderboard in --out
+without --force.  The ranking is also printed (--format, --json).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("submissions", nargs="?", default="submissions", metavar="DIR",
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a leaderboard in --out even when DIR holds no entry")
     add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
@@ -34,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from t2fpv_bench.reports.submissions import load_entries
 
     groups = write_leaderboard(load_entries(args.submissions), args.out,
-                               source=args.submissions)
+                               source=args.submissions, force=args.force)
     if args.json:
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
         return 0

@@ -2,41 +2,52 @@
 
 Entries are ranked only against comparable ones: the same dataset (content hash), the same
 training profile and the same folds averaged.  Each such set is a :class:`Group`; the page says
-what sets each group apart.  Within a group the entries of one method (everything but the
-seed) pool into one :class:`Row`: per-fold means over the seeds, the average over folds, and
-the standard deviation of that average over seeds.  A run that reproduces a cell of the
-paper's Table III (the built-in plugins with their faithful defaults) is marked
-``reproduced`` and followed by the paper's number, marked ``paper``.
+what sets each group apart, and a group on a dataset the current builder no longer makes says
+so (:attr:`Group.stale`).  Within a group the entries of one method (everything but the seed:
+plugins, configuration, options, training settings) pool into one :class:`Row`: per-fold means
+over the seeds, the average over folds, and the standard deviation (``ddof=1``) of that average
+over seeds; rows of one name that differ in their settings say how.  Equal averages share a
+rank.  The harness baselines (:mod:`t2fpv_bench.reports.baselines`, untrained) join every group
+of their dataset, over the group's folds.
+
+Rows are labelled by what they are (:func:`~t2fpv_bench.reports.protocol.protocol_label`:
+``paper protocol``, ``budget profile``, ``smoke``, ``partial folds``, ...).  A complete 5-fold row
+of the paper's built-in plugins with their faithful defaults is followed by the paper's Table III
+number, marked ``paper``; rows averaged over fewer folds never are.
 
 :func:`write_leaderboard` writes ``leaderboard.html``, ``leaderboard.md``, ``leaderboard.csv``,
 ``leaderboard.json`` and ``table3.tex`` into a temporary sibling directory and then swaps it in,
-so ``results/`` is never half-written.
+so ``results/`` is never half-written; an empty set of entries never replaces a leaderboard
+without ``force``.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 
 from t2fpv_bench import __version__
+from t2fpv_bench.atomic import temp_sibling
+from t2fpv_bench.dataset.format import BUILDER_VERSION
 from t2fpv_bench.errors import OutputError, os_error_line
 from t2fpv_bench.jsonio import dumps
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.html import HtmlTable, render
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_III, paper_cell
-from t2fpv_bench.reports.submissions import Entry, EntryError
+from t2fpv_bench.reports.protocol import UNTRAINED_PROFILE, profile_rank, protocol_label
+from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings
 from t2fpv_bench.tables import Table
 
 #: Files :func:`write_leaderboard` writes.
 OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard.json",
            "table3.tex")
-#: Profiles in the order their groups are listed (others follow, by name).
-PROFILE_ORDER = ("full", "quick", "smoke")
 #: Table III's column order: (imputer, cofe).
 TABLE3_COLUMNS = tuple((imp, cofe) for imp in ("linear", "smooth", "naomi")
                        for cofe in (False, True))
@@ -44,7 +55,9 @@ TABLE3_COLUMNS = tuple((imp, cofe) for imp in ("linear", "smooth", "naomi")
 
 @dataclass
 class Row:
-    """One method of a group: its entries (one per seed) pooled."""
+    """One method of a group: its entries (one per seed) pooled.  ``label`` says what the
+    numbers are (the group's protocol label); ``flags`` what a reader must know about the row
+    (e.g. the same predictions file as another row)."""
 
     name: str
     kind: str
@@ -55,6 +68,8 @@ class Row:
     ade_std: float | None
     cell: tuple[str, str, bool] | None = None
     rank: int = 0
+    label: str = ""
+    flags: list[str] = field(default_factory=list)
 
     @property
     def seeds(self) -> list[int]:
@@ -72,35 +87,74 @@ class Group:
     folds: tuple[str, ...]
     rows: list[Row] = field(default_factory=list)
     differs: list[str] = field(default_factory=list)
+    builder_version: int | None = None
+    profile_definition: dict[str, Any] | None = None
+
+    @property
+    def label(self) -> str:
+        """What the group's numbers are (:func:`protocol_label`)."""
+        return protocol_label(self.profile, self.folds)
+
+    @property
+    def stale(self) -> str | None:
+        """Why the group's dataset is not the current builder's, or None when it is."""
+        if self.builder_version is None:
+            return "dataset builder not recorded"
+        if self.builder_version != BUILDER_VERSION:
+            return (f"dataset of builder {self.builder_version}, no longer built by this "
+                    f"version (builder {BUILDER_VERSION})")
+        return None
 
     @property
     def title(self) -> str:
         """One line naming the group."""
-        return (f"dataset {self.dataset_hash[:12]} ({self.dataset_source}), profile "
-                f"{self.profile}, folds {', '.join(self.folds)}")
+        builder = "?" if self.builder_version is None else self.builder_version
+        return (f"dataset {self.dataset_hash[:12]} ({self.dataset_source}, builder {builder}), "
+                f"profile {self.profile}, folds {', '.join(self.folds)}: {self.label}")
+
+
+def _group_key(e: Entry) -> tuple[str, str, tuple[str, ...]]:
+    return (e.dataset_hash, e.profile_key, e.fold_set)
 
 
 def build_groups(entries: list[Entry]) -> list[Group]:
     """Group, pool and rank ``entries``; the first group is the reference the others'
-    ``differs`` lines are relative to."""
+    ``differs`` lines are relative to (current datasets first, then more folds, then the
+    paper's protocol before the other profiles)."""
+    trained = [e for e in entries if e.profile != UNTRAINED_PROFILE]
+    baselines = [e for e in entries if e.profile == UNTRAINED_PROFILE]
     groups: dict[tuple[str, str, tuple[str, ...]], Group] = {}
-    for e in entries:
-        key = (e.dataset_hash, e.profile, e.fold_set)
-        groups.setdefault(key, Group(e.dataset_hash, e.dataset_source, e.profile, e.fold_set))
+    members: dict[tuple[str, str, tuple[str, ...]], list[Entry]] = {}
+    for e in trained:
+        key = _group_key(e)
+        groups.setdefault(key, Group(e.dataset_hash, e.dataset_source, e.profile, e.fold_set,
+                                     builder_version=e.builder_version,
+                                     profile_definition=e.profile_definition))
+        members.setdefault(key, []).append(e)
+    for b in baselines:  # every group of the baseline's dataset, over the group's folds
+        hits = [k for k in groups if k[0] == b.dataset_hash and set(k[2]) <= set(b.fold_set)]
+        for k in hits:
+            members[k].append(replace(b, folds={f: b.folds[f] for f in k[2]}))
+        if not any(k[0] == b.dataset_hash for k in groups):
+            key = _group_key(b)
+            groups.setdefault(key, Group(b.dataset_hash, b.dataset_source, b.profile,
+                                         b.fold_set, builder_version=b.builder_version,
+                                         profile_definition=b.profile_definition))
+            members.setdefault(key, []).append(b)
     for key, group in groups.items():
-        members = [e for e in entries if (e.dataset_hash, e.profile, e.fold_set) == key]
         by_method: dict[str, list[Entry]] = {}
-        for e in members:
+        for e in members[key]:
             by_method.setdefault(e.method, []).append(e)
-        group.rows = [_pool(v) for v in by_method.values()]
-        group.rows.sort(key=lambda r: (r.min_ade, r.min_fde, r.name))
-        for i, r in enumerate(group.rows, start=1):
-            r.rank = i
+        group.rows = [_pool(v, complete=group.folds == FOLDS) for v in by_method.values()]
+        _name_variants(group.rows)
+        rank_rows(group.rows)
+        for r in group.rows:
+            r.label = group.label
+    _flag_shared_predictions([r for g in groups.values() for r in g.rows])
 
     def order(g: Group) -> tuple[Any, ...]:
-        prof = PROFILE_ORDER.index(g.profile) if g.profile in PROFILE_ORDER else len(
-            PROFILE_ORDER)
-        return (-len(g.folds), prof, g.profile, -len(g.rows), g.dataset_hash)
+        return (g.stale is not None, -len(g.folds), profile_rank(g.profile), g.profile,
+                -len(g.rows), g.dataset_hash)
 
     out = sorted(groups.values(), key=order)
     if out:
@@ -111,13 +165,59 @@ def build_groups(entries: list[Entry]) -> list[Group]:
                                  f"{ref.dataset_hash[:12]}): other test agents")
             if g.profile != ref.profile:
                 g.differs.append(f"another training profile ({g.profile}, not {ref.profile})")
+            elif g.profile_definition != ref.profile_definition:
+                g.differs.append("another training budget (custom profiles differ)")
             if g.folds != ref.folds:
                 g.differs.append(f"averaged over other folds ({', '.join(g.folds)}, not "
                                  f"{', '.join(ref.folds)})")
     return out
 
 
-def _pool(entries: list[Entry]) -> Row:
+def rank_rows(rows: list[Row]) -> None:
+    """Sort ``rows`` by average minADE (then minFDE, name) and number them; rows of equal
+    average minADE share a rank (1, 1, 3)."""
+    rows.sort(key=lambda r: (r.min_ade, r.min_fde, r.name))
+    for i, r in enumerate(rows):
+        r.rank = rows[i - 1].rank if i and r.min_ade == rows[i - 1].min_ade else i + 1
+
+
+def _name_variants(rows: list[Row]) -> None:
+    """Rows of one name that differ in their settings get what differs appended:
+    ``linear + vrnn (training.lr=0.01)``."""
+    by_name: dict[str, list[Row]] = {}
+    for r in rows:
+        by_name.setdefault(r.name, []).append(r)
+    for same in by_name.values():
+        if len(same) < 2:
+            continue
+        keys = differing_settings([r.entries[0].settings for r in same])
+        for r in same:
+            what = ", ".join(f"{k}={r.entries[0].settings.get(k, '-')}" for k in keys)
+            r.name = f"{r.name} ({what})" if what else r.name
+
+
+def _flag_shared_predictions(rows: list[Row]) -> None:
+    """Flag rows whose entries were scored on the same predictions file (sha256) as another
+    row's: one file under two names."""
+    owners: dict[str, list[Row]] = {}
+    for r in rows:
+        for digest in sorted({d for e in r.entries for d in e.predictions_sha256.values()}):
+            if r not in owners.setdefault(digest, []):
+                owners[digest].append(r)
+    for digest, same in owners.items():
+        files = sorted({e.path.name for r in same for e in r.entries
+                        if digest in e.predictions_sha256.values()})
+        if len(files) < 2:
+            continue
+        for r in same:
+            others = [f for f in files if f not in {e.path.name for e in r.entries}]
+            note = (f"same predictions file (sha256 {digest[:12]}...) as "
+                    f"{', '.join(others)}")
+            if others and note not in r.flags:
+                r.flags.append(note)
+
+
+def _pool(entries: list[Entry], complete: bool = True) -> Row:
     seen: dict[Any, Entry] = {}
     for e in entries:
         if e.seed in seen and e.seed is not None:
@@ -134,11 +234,11 @@ def _pool(entries: list[Entry]) -> Row:
     per_seed = [float(np.mean([e.folds[f]["min_ade"] for f in first.fold_set]))
                 for e in entries]
     cell = None
-    if first.kind == "run" and first.plugins is not None and not any(
+    if complete and first.kind == "run" and first.plugins is not None and not any(
             first.plugin_options.get(k) for k in ("imputer", "corrector", "predictor")):
         cell = paper_cell(first.plugins)
     return Row(
-        name=first.name, kind="reproduced" if cell else first.kind, entries=sorted(
+        name=first.name, kind=first.kind, entries=sorted(
             entries, key=lambda e: (e.seed is None, e.seed)), folds=folds,
         min_ade=float(np.mean([v[0] for v in folds.values()])),
         min_fde=float(np.mean([v[1] for v in folds.values()])),
@@ -148,29 +248,34 @@ def _pool(entries: list[Entry]) -> Row:
 def ranking_table(group: Group, wide: bool = False) -> Table:
     """The group's ranking.  Compact (``wide=False``): one ``minADE/minFDE`` text cell per
     fold; wide: numeric ``<fold> minADE`` and ``<fold> minFDE`` columns (CSV, JSON).  A
-    reproduced Table III cell is followed by a ``paper`` row (5-fold average, not ranked)."""
+    complete 5-fold row of a Table III cell is followed by a ``paper`` row (5-fold average,
+    not ranked); ``label`` says what each row's numbers are; a row's flags are notes."""
     fold_cols: list[str] = []
     for f in group.folds:
         fold_cols += [f"{f} minADE", f"{f} minFDE"] if wide else [f]
-    cols = ["rank", "entry", "kind", "seeds", *fold_cols, "avg minADE", "avg minFDE",
+    cols = ["rank", "entry", "kind", "label", "seeds", *fold_cols, "avg minADE", "avg minFDE",
             "std ADE", "profile", "dataset"]
     table = Table(cols, title=group.title, digits=3)
-    table.align = ["r", "l", "l", "l", *["r"] * (len(fold_cols) + 3), "l", "l"]
+    table.align = ["r", "l", "l", "l", "l", *["r"] * (len(fold_cols) + 3), "l", "l"]
     for r in group.rows:
         cells: list[Any] = []
         for f in group.folds:
             ade, fde = r.folds[f]
             cells += [ade, fde] if wide else [f"{ade:.3f}/{fde:.3f}"]
         seeds = ",".join(map(str, r.seeds)) or "-"
-        table.add(r.rank, r.name, r.kind, seeds, *cells, r.min_ade, r.min_fde, r.ade_std,
-                  group.profile, group.dataset_hash[:12])
+        table.add(r.rank, r.name, r.kind, r.label, seeds, *cells, r.min_ade, r.min_fde,
+                  r.ade_std, group.profile, group.dataset_hash[:12])
         if r.cell is not None:
             pade, pfde = PAPER_TABLE_III[r.cell]
-            table.add(None, f"{_cell_name(r.cell)} (paper, Table III)", "paper", "-",
-                      *[None] * len(fold_cols), pade, pfde, None, "paper", "T2FPV-ETH")
+            table.add(None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
+                      "paper's number", "-", *[None] * len(fold_cols), pade, pfde, None,
+                      "paper", "T2FPV-ETH")
+        table.notes += [f"{r.name}: {flag}" for flag in r.flags]
     if group.folds != FOLDS:
         table.notes.append(f"averages over {', '.join(group.folds)} only; the paper's are "
-                           "over all 5 folds")
+                           "over all 5 folds (no paper number beside partial folds)")
+    if group.stale:
+        table.notes.append(group.stale)
     return table
 
 
@@ -203,15 +308,65 @@ def table3(group: Group) -> Table | None:
     return table
 
 
+def meta_link(value: str) -> str | None:
+    """``value`` as a link target when it is an ``http(s)://host...`` URL without spaces or
+    quotes, else None (shown as text only)."""
+    if not re.fullmatch(r"https?://[^\s<>\"'`\\]+", value):
+        return None
+    parts = urlsplit(value)
+    return value if parts.scheme in ("http", "https") and parts.netloc else None
+
+
+def _git(e: Entry) -> str:
+    if not e.git_commit:
+        return "-"
+    return f"{e.git_commit[:12]}{' (dirty)' if e.git_dirty else ''}"
+
+
+def _meta_text(meta: dict[str, str]) -> str:
+    return "; ".join(f"{k}={v}" for k, v in sorted(meta.items())) or "-"
+
+
+def stored_table(group: Group) -> Table:
+    """What each entry of the group stores: file, kind, seed, submission date, harness
+    version, dataset version (builder and hash), git commit (dirty flag) and ``--meta``."""
+    table = Table(["entry", "file", "kind", "seed", "submitted", "harness", "dataset",
+                   "git commit", "meta"], title="What the entries store",
+                  align=["l"] * 9)
+    for r in group.rows:
+        for e in r.entries:
+            builder = "?" if e.builder_version is None else e.builder_version
+            table.add(r.name, e.path.name, e.kind, e.seed, e.submitted or "not recorded",
+                      e.package_version or "-", f"builder {builder}, {e.dataset_hash[:12]}",
+                      _git(e), _meta_text(e.meta))
+            if (e.profile_definition is not None and group.profile_definition is not None
+                    and e.profile_definition != group.profile_definition):
+                table.notes.append(f"{e.path.name}: profile {e.profile} defined otherwise "
+                                   f"({e.profile_definition.get('description', '')})")
+    return table
+
+
+def profile_line(group: Group) -> str:
+    """The group's profile definition in one line."""
+    d = group.profile_definition or {}
+    desc = d.get("description")
+    return f"profile {group.profile}: {desc}" if desc else f"profile {group.profile}"
+
+
 def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
-    """A JSON-ready description of the leaderboard (groups, their wide tables, entries)."""
+    """A JSON-ready description of the leaderboard (groups, their wide tables, entries and
+    what they store)."""
     return {
         "generated_by": f"t2fpv-bench {__version__}",
         "groups": [{"title": g.title, "dataset_hash": g.dataset_hash,
-                    "dataset_source": g.dataset_source, "profile": g.profile,
+                    "dataset_source": g.dataset_source, "builder_version": g.builder_version,
+                    "stale": g.stale, "profile": g.profile,
+                    "profile_definition": g.profile_definition, "label": g.label,
                     "folds": list(g.folds), "differs": g.differs,
                     "table": ranking_table(g, wide=True).to_dict(),
-                    "entries": [[e.path.name for e in r.entries] for r in g.rows]}
+                    "entries": [[e.path.name for e in r.entries] for r in g.rows],
+                    "flags": [r.flags for r in g.rows],
+                    "stored": stored_table(g).to_dict()}
                    for g in groups],
     }
 
@@ -224,14 +379,18 @@ def render_outputs(groups: list[Group], source: str) -> dict[str, str]:
     tex = [f"% Table III layout from the leaderboard (t2fpv-bench {__version__})"]
     for i, g in enumerate(groups):
         md.append(f"## Group {i + 1}: {g.title}\n")
+        if g.stale:
+            md.append(f"Stale: {g.stale}.\n")
+        md.append(profile_line(g) + "\n")
         if g.differs:
             md.append("Not ranked with group 1: " + "; ".join(g.differs) + ".\n")
         md.append(replace(ranking_table(g), title="").markdown() + "\n")
+        md.append(stored_table(g).markdown() + "\n")
         t3 = table3(g)
         if t3 is not None:
             tex += ["", t3.latex()]
     if len(tex) == 1:
-        tex.append("% no entry reproduces a Table III cell")
+        tex.append("% no complete 5-fold row of a Table III cell")
     html = render("leaderboard.html", groups=[_group_context(g, i) for i, g in
                                              enumerate(groups)],
                   source=source, version=__version__, outputs=OUTPUTS)
@@ -243,24 +402,24 @@ def render_outputs(groups: list[Group], source: str) -> dict[str, str]:
 
 def _csv_all(groups: list[Group]) -> str:
     """One CSV for every group: a ``group`` column, then every fold's numeric columns."""
-    cols = ["group", "rank", "entry", "kind", "seeds"]
+    cols = ["group", "rank", "entry", "kind", "label", "seeds"]
     for f in FOLDS:
         cols += [f"{f} minADE", f"{f} minFDE"]
-    cols += ["avg minADE", "avg minFDE", "std ADE", "profile", "dataset", "folds"]
+    cols += ["avg minADE", "avg minFDE", "std ADE", "profile", "dataset", "builder", "folds"]
     table = Table(cols)
     for i, g in enumerate(groups, start=1):
         for r in g.rows:
             cells: list[Any] = []
             for f in FOLDS:
                 cells += list(r.folds[f]) if f in r.folds else [None, None]
-            table.add(i, r.rank, r.name, r.kind, ",".join(map(str, r.seeds)), *cells,
+            table.add(i, r.rank, r.name, r.kind, r.label, ",".join(map(str, r.seeds)), *cells,
                       r.min_ade, r.min_fde, r.ade_std, g.profile, g.dataset_hash,
-                      " ".join(g.folds))
+                      g.builder_version, " ".join(g.folds))
             if r.cell is not None:
                 pade, pfde = PAPER_TABLE_III[r.cell]
-                table.add(i, None, f"{_cell_name(r.cell)} (paper, Table III)", "paper", "",
-                          *[None] * (2 * len(FOLDS)), pade, pfde, None, "paper", "T2FPV-ETH",
-                          " ".join(FOLDS))
+                table.add(i, None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
+                          "paper's number", "", *[None] * (2 * len(FOLDS)), pade, pfde, None,
+                          "paper", "T2FPV-ETH", None, " ".join(FOLDS))
     return table.csv()
 
 
@@ -268,28 +427,42 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
     table = ranking_table(g)
     kinds = table.columns.index("kind")
     paper_rows = {j for j, r in enumerate(table.rows) if r[kinds] == "paper"}
-    best = {(0, c) for c in range(len(table.columns))} if g.rows else set()
+    best = {(j, c) for j, r in enumerate(table.rows) if r[0] == 1
+            for c in range(len(table.columns))}
     t3 = table3(g)
-    return {"index": i + 1, "title": g.title, "differs": g.differs,
+    st = stored_table(g)
+    stored = [{"entry": row[0], "cells": [st.cell(v, thousands=False) for v in row[1:-1]],
+               "meta": [{"key": k, "value": v, "href": meta_link(v)}
+                        for k, v in sorted(e.meta.items())]}
+              for row, e in zip(st.rows, [e for r in g.rows for e in r.entries], strict=True)]
+    return {"index": i + 1, "title": g.title, "differs": g.differs, "stale": g.stale,
+            "profile": profile_line(g),
             "table": HtmlTable(replace(table, title=""), bold=best, id=f"group-{i + 1}"
                                ).context(),
             "paper_rows": sorted(paper_rows),
+            "stored": stored, "stored_columns": list(st.columns), "stored_notes": st.notes,
             "table3": HtmlTable(t3, id=f"table3-{i + 1}").context() if t3 else None}
 
 
-def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "submissions/"
-                      ) -> list[Group]:
+def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "submissions/",
+                      force: bool = False) -> list[Group]:
     """Write every file of :data:`OUTPUTS` into ``out`` (a directory), all or nothing: the
     files go to a temporary sibling first, which then replaces ``out``; other files already
-    in ``out`` are carried over."""
+    in ``out`` are carried over.  No ``entries`` while ``out`` holds a leaderboard is refused
+    (:class:`~t2fpv_bench.errors.OutputError`) unless ``force``: empty pages never replace a
+    populated one by accident."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"leaderboard output {out} is a file; expected a directory")
+    if not entries and not force and out.is_dir() and any(
+            (out / name).exists() for name in OUTPUTS):
+        raise OutputError(f"{source} holds no entry (*.json); refusing to replace the "
+                          f"leaderboard in {out} with empty pages (pass --force to)")
     groups = build_groups(entries)
     texts = render_outputs(groups, source)
     parent = out.resolve().parent
-    tmp = parent / f".{out.name}.tmp-{os.getpid()}"
-    old = parent / f".{out.name}.old-{os.getpid()}"
+    tmp = temp_sibling(parent / out.name, "tmp")
+    old = temp_sibling(parent / out.name, "old")
     try:
         parent.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -309,6 +482,11 @@ def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "subm
             os.rename(out, old)
         os.rename(tmp, out)
     except OSError as exc:
+        for attr in ("filename", "filename2"):  # name the output, never the temporaries
+            value = getattr(exc, attr)
+            for hidden in (str(tmp), str(old)):
+                if isinstance(value, str) and value.startswith(hidden):
+                    setattr(exc, attr, str(out) + value[len(hidden):])
         raise OutputError(f"cannot write the leaderboard into {out}: "
                           f"{os_error_line(exc)}") from None
     finally:

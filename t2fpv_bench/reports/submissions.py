@@ -19,8 +19,8 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import math
 import re
+import unicodedata
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -31,18 +31,27 @@ from t2fpv_bench import __version__
 from t2fpv_bench.errors import OutputError, SubmissionError
 from t2fpv_bench.jsonio import dumps, read_json, write_json_atomic
 from t2fpv_bench.raw import FOLDS, sha256_file
-from t2fpv_bench.runs.record import RecordError, read_record
+from t2fpv_bench.reports.protocol import (
+    CUSTOM_PROFILE,
+    PAPER_PROFILE,
+    UNTRAINED_DEFINITION,
+    UNTRAINED_PROFILE,
+    entry_profile,
+)
+from t2fpv_bench.runs.record import RecordError, RunRecord, read_record
 
 ENTRY_FORMAT = "t2fpv-bench-submission"
 ENTRY_VERSION = 1
 #: The profile an external entry is ranked under unless ``--profile`` says otherwise: the
-#: paper's protocol (full training), the one the harness's ``full`` runs follow.
-DEFAULT_EXTERNAL_PROFILE = "full"
+#: paper's protocol, the runner's ``paper`` profile.
+DEFAULT_EXTERNAL_PROFILE = PAPER_PROFILE
 #: Largest entry file read (entries are small; a run record with its training log is ~100 KB).
 MAX_ENTRY_BYTES = 4 * 1024**2
-#: Relative tolerance of :func:`verify_entry` (scoring is deterministic; this absorbs only
-#: last-digit float differences between numpy builds).
-VERIFY_RTOL = 1e-9
+#: Longest entry name (the schema's ``name`` bound, checked before any scoring).
+MAX_NAME_CHARS = 200
+#: Unicode categories a name may not hold: controls, format characters (bidi overrides,
+#: zero-width joiners), line/paragraph separators, surrogates, private use, unassigned.
+_HIDDEN_CATEGORIES = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs", "Co", "Cn"})
 
 
 class EntryError(SubmissionError):
@@ -57,23 +66,54 @@ def submission_schema() -> dict[str, Any]:
 
 
 def validate_submission(obj: Any, where: str) -> None:
-    """Raise :class:`EntryError` naming the first offending field of an external entry."""
+    """Raise :class:`EntryError` naming the first offending field of an external entry (the
+    schema, then the ``submitted`` date and the name's characters)."""
     from t2fpv_bench.jsonio import schema_problem
 
     problem = schema_problem(obj, submission_schema())
     if problem:
         raise EntryError(f"{where}: {problem} (the submission schema: "
                          "t2fpv_bench/reports/schema/submission.schema.json)")
+    try:
+        _dt.datetime.fromisoformat(obj["submitted"].replace("Z", "+00:00"))
+    except ValueError:
+        raise EntryError(f"{where}: field submitted: {obj['submitted']!r} is not a date-time "
+                         "(expected ISO 8601 with a time zone, e.g. "
+                         "2026-01-31T12:00:00+00:00)") from None
+    check_name(obj["name"], f"{where}: field name")
+
+
+def check_name(name: str, where: str = "entry name") -> str:
+    """Return ``name`` if it can name an entry: not blank, at most :data:`MAX_NAME_CHARS`
+    characters, no control, bidi/format or unassigned character; else :class:`EntryError`."""
+    if not name.strip():
+        raise EntryError(f"{where}: {name!r} is blank; expected a visible name")
+    if len(name) > MAX_NAME_CHARS:
+        raise EntryError(f"{where}: {len(name)} characters, more than the {MAX_NAME_CHARS} "
+                         "an entry name may have")
+    for i, c in enumerate(name):
+        if unicodedata.category(c) in _HIDDEN_CATEGORIES:
+            raise EntryError(f"{where}: {name!r} holds U+{ord(c):04X} "
+                             f"({unicodedata.name(c, 'unassigned')}) at position {i}; "
+                             "expected visible characters (no control, bidi or format "
+                             "characters)")
+    return name
 
 
 @dataclass
 class Entry:
     """One entry file, as the leaderboard sees it.
 
-    ``method`` identifies what was evaluated apart from the seed (for a run: plugins, their
-    configuration and options, profile and dataset; for an external entry: its name), so the
-    entries of one method over several seeds pool into one leaderboard row.  ``folds`` maps a
-    fold to its test summary (``min_ade``, ``min_fde``, medians, ...).
+    ``kind`` is ``run`` (a run record), ``external`` (a scored predictions file) or
+    ``baseline`` (a harness baseline, :mod:`t2fpv_bench.reports.baselines`).  ``method``
+    identifies what was evaluated apart from the seed (for a run: plugins, their configuration
+    and options, training settings, profile and dataset; otherwise: its name), so the entries
+    of one method over several seeds pool into one leaderboard row; ``settings`` holds the
+    training settings and plugin configuration behind it, flattened (``training.lr``,
+    ``config.predictor.noise``), for labels that say how two methods of one name differ.
+    ``folds`` maps a fold to its test summary (``min_ade``, ``min_fde``, medians, ...).
+    ``builder_version`` is the dataset builder's (None where not recorded); ``submitted``,
+    ``profile_definition``, ``git_commit`` and ``git_dirty`` are None where the file has none.
     """
 
     name: str
@@ -90,11 +130,25 @@ class Entry:
     meta: dict[str, str] = field(default_factory=dict)
     package_version: str = ""
     predictions_sha256: dict[str, str] = field(default_factory=dict)
+    builder_version: int | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    submitted: str | None = None
+    profile_definition: dict[str, Any] | None = None
+    git_commit: str | None = None
+    git_dirty: bool | None = None
 
     @property
     def fold_set(self) -> tuple[str, ...]:
         """The folds scored, in fold order."""
         return tuple(f for f in FOLDS if f in self.folds)
+
+    @property
+    def profile_key(self) -> str:
+        """The profile as entries are grouped by it: the name, and for ``custom`` its budget
+        (two custom budgets are not ranked together)."""
+        if self.profile == CUSTOM_PROFILE and self.profile_definition:
+            return f"{CUSTOM_PROFILE}: {self.profile_definition.get('description', '')}"
+        return self.profile
 
 
 def slug(name: str) -> str:
@@ -124,11 +178,21 @@ def score_submission(
     name: str,
     meta: dict[str, str] | None = None,
     profile: str = DEFAULT_EXTERNAL_PROFILE,
+    budget: str | None = None,
+    baseline: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Score a predictions file against ``dataset`` (an open ``Dataset``, test split, every
-    fold present in the file) and return the external entry (validated)."""
+    fold present in the file) and return the external entry (validated).  The name and the
+    profile (a runner profile, or ``custom`` with ``budget`` described) are checked before the
+    scoring; ``baseline`` (``{"imputer", "predictor", "seed"}``) marks a harness baseline
+    (profile ``untrained``)."""
     from t2fpv_bench.evaluation import evaluate
 
+    check_name(name)
+    if baseline is not None:
+        profile, profile_definition = UNTRAINED_PROFILE, dict(UNTRAINED_DEFINITION)
+    else:
+        profile_definition = entry_profile(profile, budget)
     predictions = Path(predictions)
     result = evaluate(predictions, dataset)
     folds = {f: _summary(s) for f, s in result["folds"].items()}
@@ -140,7 +204,9 @@ def score_submission(
         "name": name,
         "meta": dict(meta or {}),
         "profile": profile,
-        "dataset": {"content_hash": dataset.content_hash, "source": dataset.source},
+        "profile_definition": profile_definition,
+        "dataset": {"content_hash": dataset.content_hash, "source": dataset.source,
+                    "builder_version": dataset.builder_version},
         "split": "test",
         "k": int(result["k"]),
         "predictions": {"file": predictions.name, "sha256": sha256_file(predictions),
@@ -151,6 +217,8 @@ def score_submission(
         "scored_by": {"package_version": __version__},
         "submitted": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
     }
+    if baseline is not None:
+        entry["baseline"] = dict(baseline)
     validate_submission(json.loads(dumps(entry)), f"entry {name!r}")
     return entry
 
@@ -165,15 +233,56 @@ def entry_path(out_dir: str | Path, name: str) -> Path:
     return Path(out_dir) / f"{slug(name)}.json"
 
 
+def entry_name(obj: dict[str, Any]) -> str:
+    """The name an entry file was written under (an external entry's ``name``, a run's
+    ``run``)."""
+    return str(obj["name"] if obj.get("entry_format") == ENTRY_FORMAT else obj.get("run"))
+
+
 def write_entry(entry: dict[str, Any], out_dir: str | Path, name: str,
                 force: bool = False) -> Path:
-    """Write ``entry`` atomically as ``out_dir/<slug(name)>.json``; an existing file is kept
-    unless ``force`` (:class:`~t2fpv_bench.errors.OutputError`)."""
+    """Write ``entry`` atomically as ``out_dir/<slug(name)>.json``.
+
+    Refused (:class:`EntryError`), ``force`` or not: a file of that name holding an entry of
+    another name (both names are given), and an entry of ``out_dir`` scored on the same
+    predictions file (sha256) under another name.  An existing entry of the same name is
+    replaced only with ``force`` (:class:`~t2fpv_bench.errors.OutputError`)."""
     path = entry_path(out_dir, name)
-    if path.exists() and not force:
-        raise OutputError(f"entry {path} already exists (pass --force to replace it)")
+    if path.exists():
+        try:
+            other = entry_name(read_json(path))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise EntryError(f"{path} exists and is not a readable entry ({exc}); entry "
+                             f"{name!r} would replace it: move it away first") from None
+        if other != name:
+            raise EntryError(f"entry names {name!r} and {other!r} both map to the file "
+                             f"{path}; choose a name that differs in its letters or digits")
+        if not force:
+            raise OutputError(f"entry {path} already exists (pass --force to replace it)")
+    new = entry_from_obj(json.loads(dumps(entry)), path)
+    for other_entry in _readable_entries(Path(out_dir)):
+        if other_entry.path == path:
+            continue
+        shared = set(new.predictions_sha256.values()) & set(
+            other_entry.predictions_sha256.values())
+        if shared:
+            raise EntryError(f"{other_entry.path}: entry {other_entry.name!r} was scored on the "
+                             f"same predictions file (sha256 {min(shared)[:12]}...) as "
+                             f"{name!r}; one predictions file is one entry")
     write_json_atomic(entry, path)
     return path
+
+
+def _readable_entries(directory: Path) -> list[Entry]:
+    """The entries of ``directory`` that read and validate (the others are the leaderboard's
+    to refuse)."""
+    out = []
+    for p in sorted(directory.glob("*.json")) if directory.is_dir() else []:
+        try:
+            out.append(read_entry(p))
+        except SubmissionError:
+            continue
+    return out
 
 
 def record_entry(run: str | Path) -> tuple[dict[str, Any], str]:
@@ -201,13 +310,13 @@ def read_entry(path: str | Path) -> Entry:
         raise EntryError(f"{path}: cannot read an entry: {exc}") from None
     if isinstance(obj, dict) and obj.get("entry_format") == ENTRY_FORMAT:
         validate_submission(obj, str(path))
-        return _external(obj, path)
+        return entry_from_obj(obj, path)
     if isinstance(obj, dict) and "schema_version" in obj:
         try:
             record = read_record(path)
         except RecordError as exc:
             raise EntryError(str(exc)) from None
-        return _from_record(record.to_dict(), path)
+        return entry_from_obj(record.to_dict(), path)
     raise EntryError(f"{path}: neither a run record (schema_version) nor an external entry "
                      f"(entry_format {ENTRY_FORMAT!r})")
 
@@ -220,38 +329,84 @@ def load_entries(directory: str | Path) -> list[Entry]:
     return [read_entry(p) for p in sorted(directory.glob("*.json"))]
 
 
-def _external(obj: dict[str, Any], path: Path) -> Entry:
+def entry_from_obj(obj: dict[str, Any], path: Path) -> Entry:
+    """The :class:`Entry` view of a validated entry object (external entry or run record)."""
+    if obj.get("entry_format") != ENTRY_FORMAT:
+        return _from_record(obj, path)
+    base = obj.get("baseline")
     return Entry(
-        name=obj["name"], kind="external", path=path, method=f"external:{obj['name']}",
+        name=obj["name"], kind="baseline" if base else "external", path=path,
+        method=(f"baseline:{base['imputer']}+{base['predictor']}" if base
+                else f"external:{obj['name']}"),
         seed=None, profile=obj["profile"], dataset_hash=obj["dataset"]["content_hash"],
         dataset_source=obj["dataset"]["source"], folds=dict(obj["folds"]), meta=obj["meta"],
         package_version=obj["scored_by"]["package_version"],
         predictions_sha256={"all": obj["predictions"]["sha256"]},
+        builder_version=_builder(obj["dataset"]), submitted=obj["submitted"],
+        profile_definition=obj.get("profile_definition"),
     )
+
+
+def _builder(dataset: dict[str, Any]) -> int | None:
+    """The builder version a record's ``dataset`` names (builder 1 recorded the package
+    version, a string, instead; None: not recorded)."""
+    value = dataset.get("builder_version")
+    if value is None:
+        return None
+    return value if isinstance(value, int) and not isinstance(value, bool) else 1
 
 
 def method_key(rec: dict[str, Any]) -> str:
     """What a run evaluated apart from its seed: plugins (name, version, distribution), their
-    configuration and options, the profile and the dataset, as a short hash."""
+    configuration and options, the training settings (lr, schedule, epochs, ...), the profile
+    and the dataset, as a short hash."""
     plugins = {k: None if v is None else {n: v.get(n) for n in ("name", "version",
                                                                 "distribution")}
                for k, v in rec["plugins"].items()}
     ident = {"plugins": plugins, "config": rec["plugin_config"],
-             "options": rec.get("plugin_options", {}), "profile": rec["profile"],
-             "dataset": rec["dataset"]["content_hash"]}
+             "options": rec.get("plugin_options", {}), "training": rec.get("training", {}),
+             "profile": rec["profile"], "dataset": rec["dataset"]["content_hash"]}
     return "run:" + hashlib.sha256(dumps(ident, indent=None, sort_keys=True).encode()
                                    ).hexdigest()[:16]
 
 
+def method_settings(rec: dict[str, Any]) -> dict[str, Any]:
+    """A run's training settings and plugin configuration, flattened to ``training.<key>`` and
+    ``config.<kind>.<key>`` (values as compact JSON text)."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict) and value:
+            for k in sorted(value):
+                walk(f"{prefix}.{k}", value[k])
+        else:
+            out[prefix] = dumps(value, indent=None, sort_keys=True)
+
+    walk("training", rec.get("training", {}))
+    walk("config", rec.get("plugin_config", {}))
+    return out
+
+
+def differing_settings(settings: list[dict[str, Any]]) -> list[str]:
+    """The keys (in sorted order) whose values are not the same in every one of ``settings``
+    (a key missing from one counts as differing)."""
+    keys = sorted({k for s in settings for k in s})
+    return [k for k in keys if len({s.get(k, "<none>") for s in settings}) > 1]
+
+
 def _from_record(rec: dict[str, Any], path: Path) -> Entry:
+    code = rec.get("code") or {}
     return Entry(
         name=method_label(rec), kind="run", path=path, method=method_key(rec),
         seed=int(rec["seed"]), profile=str(rec["profile"]["name"]),
         dataset_hash=rec["dataset"]["content_hash"], dataset_source=rec["dataset"]["source"],
         folds={f: r["test"] for f, r in rec["folds"].items()}, plugins=rec["plugins"],
         plugin_options=rec.get("plugin_options", {}),
-        package_version=str(rec["code"].get("package_version", "")),
+        package_version=str(code.get("package_version", "")),
         predictions_sha256={f: r["predictions_sha256"] for f, r in rec["folds"].items()},
+        builder_version=_builder(rec["dataset"]), settings=method_settings(rec),
+        profile_definition=dict(rec["profile"]), git_commit=code.get("git_commit"),
+        git_dirty=code.get("git_dirty"),
     )
 
 
@@ -274,14 +429,51 @@ def method_label(rec: dict[str, Any]) -> str:
     return " + ".join(parts)
 
 
+def first_difference(stored: Any, computed: Any, where: str = "") -> str | None:
+    """``<path>: <stored> stored, <computed> computed`` for the first place where two JSON
+    values differ (exact: every number must be equal, ints are not bools), or None."""
+    if isinstance(stored, dict) and isinstance(computed, dict):
+        for k in list(stored) + [k for k in computed if k not in stored]:
+            if k not in stored or k not in computed:
+                return f"{where}/{k}".lstrip("/") + (": missing in the entry" if k not in
+                                                     stored else ": not recomputed")
+            diff = first_difference(stored[k], computed[k], f"{where}/{k}")
+            if diff:
+                return diff
+        return None
+    if isinstance(stored, list) and isinstance(computed, list):
+        if len(stored) != len(computed):
+            return f"{where.lstrip('/')}: {len(stored)} items stored, {len(computed)} computed"
+        for i, (a, b) in enumerate(zip(stored, computed, strict=True)):
+            diff = first_difference(a, b, f"{where}/{i}")
+            if diff:
+                return diff
+        return None
+    if type(stored) is not type(computed) and not (
+            {type(stored), type(computed)} <= {int, float}) or stored != computed:
+        return f"{where.lstrip('/') or '(value)'}: {stored!r} stored, {computed!r} computed"
+    return None
+
+
+#: What :func:`verify_entry` compares, exactly, for an external entry (its ``predictions``:
+#: sha256 and size; the file name may change).
+VERIFIED_EXTERNAL = ("dataset", "split", "k", "predictions/sha256", "predictions/bytes",
+                     "profile", "profile_definition", "folds", "average", "all_folds",
+                     "baseline")
+
+
 def verify_entry(entry_file: str | Path, predictions: str | Path, dataset: Any) -> dict[str, Any]:
-    """Re-score ``predictions`` and compare with the entry ``entry_file``; return
-    ``{"entry", "folds": {fold: {"recorded", "rescored"}}, "sha256"}`` when everything
-    matches, else raise :class:`EntryError` saying what differs.
+    """Re-score ``predictions`` and compare every number the entry ``entry_file`` stores,
+    exactly; return ``{"entry", "sha256", "folds": {fold: {"recorded", "rescored"}},
+    "checked"}`` when all match, else raise :class:`EntryError` naming the first field that
+    differs.
 
-    For a run record, the predictions file is one fold's (found by its sha256)."""
-    from t2fpv_bench.evaluation import evaluate
-
+    An external entry: the file is scored again and :data:`VERIFIED_EXTERNAL` compared (every
+    fold's summary with its ego/detection splits and slices, the average, ``all_folds``, the
+    profile and its definition against the runner's).  A run record: the predictions file is
+    one fold's (found by its sha256); that fold's test summary is compared, the record's
+    average and ``all_folds`` are recomputed from its folds, and its profile compared with the
+    runner's definition."""
     entry_file = Path(entry_file)
     entry = read_entry(entry_file)
     predictions = Path(predictions)
@@ -295,22 +487,60 @@ def verify_entry(entry_file: str | Path, predictions: str | Path, dataset: Any) 
     if dataset.content_hash != entry.dataset_hash:
         raise EntryError(f"{entry_file}: scored on dataset {entry.dataset_hash}, but "
                          f"{dataset.root} is {dataset.content_hash}")
-    folds = [f for f, s in entry.predictions_sha256.items() if s == digest and f != "all"]
-    result = evaluate(predictions, dataset, folds=folds or None)
-    out: dict[str, Any] = {"entry": str(entry_file), "sha256": digest, "folds": {}}
-    for fold, got in result["folds"].items():
-        want = entry.folds.get(fold)
-        if want is None:
-            raise EntryError(f"{entry_file}: has no fold {fold!r}, the file holds it")
-        for key in ("min_ade", "min_fde", "median_ade", "median_fde", "num_agents"):
-            a, b = want.get(key), got.get(key)
-            if a is None and b is None:
-                continue
-            if a is None or b is None or not math.isclose(float(a), float(b),
-                                                           rel_tol=VERIFY_RTOL):
-                raise EntryError(f"{entry_file}: {fold} {key} is {a} in the entry but "
-                                 f"{b} re-scored")
-        out["folds"][fold] = {"recorded": {k: want.get(k) for k in ("min_ade", "min_fde")},
-                              "rescored": {k: got.get(k) for k in ("min_ade", "min_fde")}}
-    return out
+    obj = read_json(entry_file)
+    if entry.kind == "run":
+        folds, checked = _verify_run(obj, entry_file, predictions, digest, dataset)
+    else:
+        folds, checked = _verify_external(obj, entry_file, predictions, dataset)
+    return {"entry": str(entry_file), "sha256": digest, "checked": checked,
+            "folds": {f: {"recorded": {k: want.get(k) for k in ("min_ade", "min_fde")},
+                          "rescored": {k: got.get(k) for k in ("min_ade", "min_fde")}}
+                      for f, (want, got) in folds.items()}}
 
+
+def _check(stored: Any, computed: Any, where: str, entry_file: Path) -> None:
+    diff = first_difference(json.loads(dumps(stored)), json.loads(dumps(computed)), where)
+    if diff:
+        raise EntryError(f"{entry_file}: {diff}")
+
+
+def _get(obj: dict[str, Any], key: str) -> Any:
+    for part in key.split("/"):
+        obj = obj.get(part) if isinstance(obj, dict) else None
+    return obj
+
+
+def _verify_external(obj: dict[str, Any], entry_file: Path, predictions: Path, dataset: Any
+                     ) -> tuple[dict[str, tuple[dict, dict]], list[str]]:
+    definition = obj.get("profile_definition") or {}
+    again = score_submission(predictions, dataset, obj["name"], obj["meta"], obj["profile"],
+                             budget=definition.get("description")
+                             if obj["profile"] == CUSTOM_PROFILE else None,
+                             baseline=obj.get("baseline"))
+    for key in VERIFIED_EXTERNAL:
+        _check(_get(obj, key), _get(again, key), key, entry_file)
+    return ({f: (obj["folds"][f], again["folds"][f]) for f in again["folds"]},
+            list(VERIFIED_EXTERNAL))
+
+
+def _verify_run(obj: dict[str, Any], entry_file: Path, predictions: Path, digest: str,
+                dataset: Any) -> tuple[dict[str, tuple[dict, dict]], list[str]]:
+    from t2fpv_bench.evaluation import evaluate
+    from t2fpv_bench.training.profiles import PROFILES
+
+    record = RunRecord.from_dict(obj, str(entry_file))
+    folds = [f for f, r in record.folds.items() if r.predictions_sha256 == digest]
+    result = evaluate(predictions, dataset, folds=folds)
+    for fold, got in result["folds"].items():
+        _check(record.folds[fold].test, got, f"folds/{fold}/test", entry_file)
+    again = RunRecord.from_dict(obj, str(entry_file))
+    again.set_folds(dict(again.folds), again.status)
+    _check(obj["average"], again.average, "average", entry_file)
+    name = obj["profile"]["name"]
+    if name not in PROFILES:
+        raise EntryError(f"{entry_file}: field profile/name: {name!r} is not a profile of this "
+                         f"version ({', '.join(PROFILES)})")
+    _check(obj["profile"], PROFILES[name].to_dict(), "profile", entry_file)
+    return ({f: (obj["folds"][f]["test"], result["folds"][f]) for f in result["folds"]},
+            [*(f"folds/{f}/test" for f in result["folds"]), "average (with all_folds)",
+             "profile"])

@@ -14,6 +14,7 @@ from t2fpv_bench.metrics import history_error, min_ade_fde, missing_fraction, su
 from t2fpv_bench.predictions import write_predictions
 from t2fpv_bench.raw import sha256_file
 from t2fpv_bench.runs.record import FoldRecord, RunRecord, write_record
+from t2fpv_bench.training.profiles import PROFILES
 
 BUILTIN = {"linear": "t2fpv_bench.imputers.linear:LinearImputer",
            "smooth": "t2fpv_bench.imputers.smooth:SmoothImputer",
@@ -42,11 +43,15 @@ def make_predictions(split: Any, err: np.ndarray, seed: int) -> np.ndarray:
 def make_run(root: Path, ds_path: Path, imputer: str = "linear", predictor: str = "vrnn",
              corrector: str | None = None, seed: int = 1, folds: tuple[str, ...] = ("eth",),
              base: float = 1.0, profile: str = "quick", predictor_name: str | None = None,
-             predictor_distribution: str = "t2fpv-bench") -> Path:
+             predictor_distribution: str = "t2fpv-bench", lr: float = 1e-5) -> Path:
     """Write a complete run directory; per-agent error ``base`` (+0.2 on detections, -0.3
-    with a corrector, + a seeded jitter of up to 0.05) on every agent."""
+    with a corrector, + a seeded jitter of up to 0.05) on every agent.  The record carries the
+    runner's definition of ``profile`` and the training setting ``lr`` (another lr: another
+    directory name)."""
     ds = Dataset.open(ds_path)
     name = f"{imputer}-{corrector or 'none'}-{predictor_name or predictor}-{profile}-seed{seed}"
+    if lr != 1e-5:
+        name += f"-lr{lr:g}"
     run_dir = root / name
     results: dict[str, FoldRecord] = {}
     for fold in folds:
@@ -76,8 +81,11 @@ def make_run(root: Path, ds_path: Path, imputer: str = "linear", predictor: str 
                  "predictor": plugin(predictor_name or predictor, "predictor",
                                      predictor_distribution)},
         plugin_config={"imputer": {}, "corrector": {} if corrector else None, "predictor": {}},
-        profile={"name": profile, "epochs": 2}, training={"epochs": 2, "lr": 1e-5, "k": 20},
-        seed=seed, dataset={"content_hash": ds.content_hash, "source": ds.source},
+        profile=PROFILES[profile].to_dict() if profile in PROFILES else {"name": profile,
+                                                                          "epochs": 2},
+        training={"epochs": 2, "lr": lr, "k": 20},
+        seed=seed, dataset={"content_hash": ds.content_hash, "source": ds.source,
+                            "builder_version": ds.builder_version},
         code={"package_version": "0.1.0", "git_commit": "abc123", "git_dirty": False},
         environment={"python": "3.11", "torch": "2", "numpy": "2", "device": "cpu",
                      "threads": 1}, folds_requested=list(folds),

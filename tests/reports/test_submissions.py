@@ -16,6 +16,7 @@ from t2fpv_bench.errors import OutputError, SubmissionError
 from t2fpv_bench.evaluation import evaluate
 from t2fpv_bench.predictions import write_predictions
 from t2fpv_bench.raw import sha256_file
+from t2fpv_bench.training.profiles import PROFILES
 from t2fpv_bench.reports.submissions import (
     EntryError,
     load_entries,
@@ -55,7 +56,9 @@ def test_submit_scores_with_the_harness_min_over_k(tiny_report_ds, tmp_path) -> 
     assert entry["folds"]["hotel"]["min_fde"] == want["folds"]["hotel"]["min_fde"]
     assert entry["predictions"]["sha256"] == sha256_file(pred)
     assert entry["dataset"]["content_hash"] == ds.content_hash
-    assert entry["profile"] == "full" and entry["meta"] == {"paper": "x"}
+    assert entry["profile"] == "paper" and entry["meta"] == {"paper": "x"}
+    assert entry["profile_definition"] == PROFILES["paper"].to_dict()
+    assert entry["dataset"]["builder_version"] == ds.builder_version
     path = write_entry(entry, tmp_path / "subs", "mine")
     assert read_entry(path).folds["eth"]["min_ade"] == entry["folds"]["eth"]["min_ade"]
     with pytest.raises(OutputError, match="already exists"):
