@@ -41,8 +41,9 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         yield tmp
         os.replace(tmp, path)
     except OSError as exc:
-        if exc.filename == str(tmp):
-            exc.filename = str(path)
+        hidden = str(tmp)
+        if isinstance(exc.filename, str) and exc.filename.startswith(hidden):
+            exc.filename = str(path) + exc.filename[len(hidden):]
             if exc.filename2 == str(path):
                 exc.filename2 = None
         raise

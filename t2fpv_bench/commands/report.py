@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from t2fpv_bench.commands import add_output_arguments
 
@@ -45,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
         dataset = Dataset.open(args.dataset)
     ctx = write_report(args.runs, args.out, dataset, args.scene, args.title)
+    for warning in ctx["warnings"]:
+        print(f"t2fpv-bench: warning: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
                           "cofe_effect": ctx["cofe_data"]}, sort_keys=True, allow_nan=False))

@@ -138,6 +138,24 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
     return panels, list(dict.fromkeys(notes))
 
 
+def run_status_warnings(runs: list[Run]) -> list[str]:
+    """One line per run whose record is not ``complete``: a ``running`` record whose process is
+    gone was killed, and a ``failed`` one stopped; either way only its finished folds are
+    reported."""
+    out = []
+    for r in runs:
+        status = r.record.get("status")
+        if status == "complete":
+            continue
+        why = ("its record still says 'running': the run was killed or is still going"
+               if status == "running" else f"its status is {status!r}")
+        if r.record.get("error"):
+            why += f" ({r.record['error']})"
+        out.append(f"{r.dir}: {why}; only its finished folds "
+                   f"({', '.join(r.folds) or 'none'}) are reported")
+    return out
+
+
 def build_report(paths: list[str | Path], dataset: Any = None,
                  scenes: list[str] | None = None, title: str | None = None) -> dict[str, Any]:
     """Everything the report shows, as template context (tables, SVG figures, notes)."""
@@ -156,7 +174,7 @@ def build_report(paths: list[str | Path], dataset: Any = None,
             for m in methods]
     figs = [{"id": "fig-ade", "svg": figures.ade_per_fold(bars, present),
              "caption": "minADE per fold per method (error bars: std over seeds)"}]
-    warnings: list[str] = []
+    warnings = run_status_warnings(runs)
     if dataset is not None:
         wanted = [parse_scene(s) for s in scenes] if scenes else (
             [default_scene(dataset, max(present, key=lambda f: sum(

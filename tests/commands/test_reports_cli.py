@@ -55,7 +55,7 @@ def test_submit_verify_and_leaderboard(setup, tiny_ds: Path, capsys) -> None:
     assert (tmp / "results" / "leaderboard.html").is_file()
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["groups"][0]["table"]["rows"]
-    assert len(rows) == 5  # 3 entries, 2 paper rows
+    assert len(rows) == 3  # 3 entries; one fold: no paper row beside them
     (subs / "broken.json").write_text('{"entry_format": "t2fpv-bench-submission"}')
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results")]) == 2
     err = capsys.readouterr().err

@@ -107,9 +107,9 @@ def test_leaderboard_renders_in_a_browser(browser, pages) -> None:
     page, problems = _open(browser, pages[1], "leaderboard.png")
     assert problems == []
     rows = page.locator("#group-1 tbody tr")
-    assert rows.count() == 5  # 3 methods + 2 paper rows
-    assert page.locator("#group-1 tr.paper").count() == 2
+    assert rows.count() == 3  # 3 methods; 2 folds: no paper row beside them
+    assert page.locator("#group-1 tr.paper").count() == 0
     first = page.locator("#group-1 tbody tr").first.inner_text()
-    assert "linear + cofe + vrnn" in first and "reproduced" in first
+    assert "linear + cofe + vrnn" in first and "partial folds" in first
     _inert(page)
     page.close()
