@@ -26,6 +26,20 @@ def temp_sibling(path: str | os.PathLike[str], tag: str = "tmp") -> Path:
     return path.with_name(f".{prefix}.{tag}-{os.getpid()}-{next(_serial)}")
 
 
+def hide_temporary(exc: OSError, tmp: str | os.PathLike[str],
+                   path: str | os.PathLike[str]) -> OSError:
+    """Make ``exc`` name ``path`` where it names the temporary ``tmp`` (or a file below it),
+    so that no message shows an internal name; a rename ``tmp -> path`` names ``path`` once."""
+    hidden, target = str(tmp), str(path)
+    for attr in ("filename", "filename2"):
+        value = getattr(exc, attr)
+        if isinstance(value, str) and value.startswith(hidden):
+            setattr(exc, attr, target + value[len(hidden):])
+    if exc.filename2 is not None and exc.filename2 == exc.filename:
+        exc.filename2 = None
+    return exc
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; on success it replaces ``path``.
@@ -41,11 +55,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         yield tmp
         os.replace(tmp, path)
     except OSError as exc:
-        hidden = str(tmp)
-        if isinstance(exc.filename, str) and exc.filename.startswith(hidden):
-            exc.filename = str(path) + exc.filename[len(hidden):]
-            if exc.filename2 == str(path):
-                exc.filename2 = None
+        hide_temporary(exc, tmp, path)
         raise
     finally:
         tmp.unlink(missing_ok=True)

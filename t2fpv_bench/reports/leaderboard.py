@@ -34,7 +34,7 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from t2fpv_bench import __version__
-from t2fpv_bench.atomic import temp_sibling
+from t2fpv_bench.atomic import hide_temporary, temp_sibling
 from t2fpv_bench.dataset.format import BUILDER_VERSION
 from t2fpv_bench.errors import OutputError, os_error_line
 from t2fpv_bench.jsonio import dumps
@@ -482,11 +482,7 @@ def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "subm
             os.rename(out, old)
         os.rename(tmp, out)
     except OSError as exc:
-        for attr in ("filename", "filename2"):  # name the output, never the temporaries
-            value = getattr(exc, attr)
-            for hidden in (str(tmp), str(old)):
-                if isinstance(value, str) and value.startswith(hidden):
-                    setattr(exc, attr, str(out) + value[len(hidden):])
+        hide_temporary(hide_temporary(exc, tmp, out), old, out)
         raise OutputError(f"cannot write the leaderboard into {out}: "
                           f"{os_error_line(exc)}") from None
     finally:
