@@ -27,9 +27,10 @@ BASELINES: tuple[tuple[str, str], ...] = (("linear", "cv"),)
 BASELINE_SEED = 0
 
 
-def baseline_name(imputer: str, predictor: str) -> str:
-    """The entry name of a baseline: ``linear + cv (harness baseline)``."""
-    return f"{imputer} + {predictor} (harness baseline)"
+def baseline_name(imputer: str, predictor: str, dataset_hash: str) -> str:
+    """The entry name of a baseline on the dataset of ``dataset_hash``:
+    ``linear + cv (harness baseline, 52fb357297b3)`` (one entry file per dataset)."""
+    return f"{imputer} + {predictor} (harness baseline, {dataset_hash[:12]})"
 
 
 def baseline_predictions(dataset: Any, imputer: str, predictor: str, out: str | Path) -> Path:
@@ -47,7 +48,7 @@ def baseline_entries(dataset: Any) -> list[tuple[dict[str, Any], str]]:
     out = []
     with tempfile.TemporaryDirectory(prefix="t2fpv-baseline-") as tmp:
         for imputer, predictor in BASELINES:
-            name = baseline_name(imputer, predictor)
+            name = baseline_name(imputer, predictor, dataset.content_hash)
             pred = baseline_predictions(dataset, imputer, predictor,
                                         Path(tmp) / f"{imputer}-{predictor}.npz")
             entry = score_submission(pred, dataset, name, {}, UNTRAINED_PROFILE,

@@ -192,7 +192,8 @@ def test_stale_groups_say_so(tmp_path: Path) -> None:
     for name in ("leaderboard.html", "leaderboard.md"):
         assert texts[name].count("Stale: dataset of builder 1, no longer built") == 1
     assert json.loads(texts["leaderboard.json"])["groups"][1]["stale"] == groups[1].stale
-    committed = lb.build_groups(load_entries(REPO / "submissions"))
+    committed = [g for g in lb.build_groups(load_entries(REPO / "submissions"))
+                 if any(r.kind == "run" for r in g.rows)]  # the committed runs: builder 1
     assert committed and all(g.stale and "builder 1," in g.stale for g in committed)
 
 

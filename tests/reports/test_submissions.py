@@ -296,8 +296,8 @@ def test_harness_baselines_are_entries_that_verify(tiny_report_ds, tmp_path, cap
     (written,) = json.loads(capsys.readouterr().out)["entries"]
     path = Path(written["entry"])
     e = read_entry(path)
-    assert (e.kind, e.name, e.profile) == ("baseline", "linear + cv (harness baseline)",
-                                           "untrained")
+    name = f"linear + cv (harness baseline, {Dataset.open(tiny_report_ds).content_hash[:12]})"
+    assert (e.kind, e.name, e.profile) == ("baseline", name, "untrained")
     assert e.fold_set == FOLDS and written["record"]["baseline"] == {
         "imputer": "linear", "predictor": "cv", "seed": 0}
     # the predictions are made again, byte for byte, and every number compared
