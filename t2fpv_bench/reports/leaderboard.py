@@ -313,8 +313,7 @@ def meta_link(value: str) -> str | None:
     quotes, else None (shown as text only)."""
     if not re.fullmatch(r"https?://[^\s<>\"'`\\]+", value):
         return None
-    parts = urlsplit(value)
-    return value if parts.scheme in ("http", "https") and parts.netloc else None
+    return value if urlsplit(value).netloc else None  # a host: not https:///path
 
 
 def _git(e: Entry) -> str:

@@ -228,7 +228,7 @@ def test_what_the_entries_store_is_shown(subs: Path, tmp_path: Path) -> None:
         assert "profile paper: reference hyperparameters" in text
     assert lb.meta_link("https://x.org/a?b=1") == "https://x.org/a?b=1"
     for bad in ("javascript:alert(1)", "http://", "https://a b", "data:text/html,x",
-                "ftp://x.org", "https://x.org/\"onmouseover=1"):
+                "ftp://x.org", "https://x.org/\"onmouseover=1", "https:///etc/passwd"):
         assert lb.meta_link(bad) is None
 
 
