@@ -456,7 +456,7 @@ def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "subm
     if not entries and not force and out.is_dir() and any(
             (out / name).exists() for name in OUTPUTS):
         raise OutputError(f"{source} holds no entry (*.json); refusing to replace the "
-                          f"leaderboard in {out} with empty pages (pass --force to)")
+                          f"leaderboard in {out} with empty pages (pass --force to write them)")
     groups = build_groups(entries)
     texts = render_outputs(groups, source)
     parent = out.resolve().parent
