@@ -89,6 +89,7 @@ class Group:
     differs: list[str] = field(default_factory=list)
     builder_version: int | None = None
     profile_definition: dict[str, Any] | None = None
+    references: list[Row] = field(default_factory=list)
 
     @property
     def label(self) -> str:
@@ -150,6 +151,7 @@ def build_groups(entries: list[Entry]) -> list[Group]:
         rank_rows(group.rows)
         for r in group.rows:
             r.label = group.label
+    _add_bev_references(groups, baselines)
     _flag_shared_predictions([r for g in groups.values() for r in g.rows])
 
     def order(g: Group) -> tuple[Any, ...]:
@@ -171,6 +173,25 @@ def build_groups(entries: list[Entry]) -> list[Group]:
                 g.differs.append(f"averaged over other folds ({', '.join(g.folds)}, not "
                                  f"{', '.join(ref.folds)})")
     return out
+
+
+#: The label of a ``bev`` baseline shown beside the groups of a ``sim`` dataset.
+BEV_REFERENCE = "bev source: top-down, perfect histories (another dataset, not ranked)"
+
+
+def _add_bev_references(groups: dict[Any, Group], baselines: list[Entry]) -> None:
+    """Beside every group of a ``sim`` dataset with a baseline, the baseline of the ``bev``
+    dataset of the same family (raw data, seed, builder), over the group's folds, unranked."""
+    sim_family = {b.dataset_hash: b.family for b in baselines
+                  if b.dataset_source == "sim" and b.family}
+    bev = [b for b in baselines if b.dataset_source == "bev" and b.family]
+    for group in groups.values():
+        family = sim_family.get(group.dataset_hash)
+        for b in bev:
+            if family and b.family == family and set(group.folds) <= set(b.fold_set):
+                row = _pool([replace(b, folds={f: b.folds[f] for f in group.folds})])
+                row.kind, row.label = "reference", BEV_REFERENCE
+                group.references.append(row)
 
 
 def rank_rows(rows: list[Row]) -> None:
@@ -271,6 +292,13 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
                       "paper's number", "-", *[None] * len(fold_cols), pade, pfde, None,
                       "paper", "T2FPV-ETH")
         table.notes += [f"{r.name}: {flag}" for flag in r.flags]
+    for r in group.references:
+        cells = []
+        for f in group.folds:
+            ade, fde = r.folds[f]
+            cells += [ade, fde] if wide else [f"{ade:.3f}/{fde:.3f}"]
+        table.add(None, r.name, r.kind, r.label, "-", *cells, r.min_ade, r.min_fde, None,
+                  r.entries[0].profile, r.entries[0].dataset_hash[:12])
     if group.folds != FOLDS:
         table.notes.append(f"averages over {', '.join(group.folds)} only; the paper's are "
                            "over all 5 folds (no paper number beside partial folds)")
@@ -419,13 +447,20 @@ def _csv_all(groups: list[Group]) -> str:
                 table.add(i, None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
                           "paper's number", "", *[None] * (2 * len(FOLDS)), pade, pfde, None,
                           "paper", "T2FPV-ETH", None, " ".join(FOLDS))
+        for r in g.references:
+            cells = []
+            for f in FOLDS:
+                cells += list(r.folds[f]) if f in r.folds else [None, None]
+            e = r.entries[0]
+            table.add(i, None, r.name, r.kind, r.label, "", *cells, r.min_ade, r.min_fde, None,
+                      e.profile, e.dataset_hash, e.builder_version, " ".join(g.folds))
     return table.csv()
 
 
 def _group_context(g: Group, i: int) -> dict[str, Any]:
     table = ranking_table(g)
     kinds = table.columns.index("kind")
-    paper_rows = {j for j, r in enumerate(table.rows) if r[kinds] == "paper"}
+    paper_rows = {j for j, r in enumerate(table.rows) if r[kinds] in ("paper", "reference")}
     best = {(j, c) for j, r in enumerate(table.rows) if r[0] == 1
             for c in range(len(table.columns))}
     t3 = table3(g)

@@ -113,7 +113,9 @@ class Entry:
     ``config.predictor.noise``), for labels that say how two methods of one name differ.
     ``folds`` maps a fold to its test summary (``min_ade``, ``min_fde``, medians, ...).
     ``builder_version`` is the dataset builder's (None where not recorded); ``submitted``,
-    ``profile_definition``, ``git_commit`` and ``git_dirty`` are None where the file has none.
+    ``profile_definition``, ``git_commit`` and ``git_dirty`` are None where the file has none;
+    ``family`` is a baseline's dataset family (:func:`~t2fpv_bench.reports.baselines.
+    dataset_family`).
     """
 
     name: str
@@ -136,6 +138,7 @@ class Entry:
     profile_definition: dict[str, Any] | None = None
     git_commit: str | None = None
     git_dirty: bool | None = None
+    family: str | None = None
 
     @property
     def fold_set(self) -> tuple[str, ...]:
@@ -344,6 +347,7 @@ def entry_from_obj(obj: dict[str, Any], path: Path) -> Entry:
         predictions_sha256={"all": obj["predictions"]["sha256"]},
         builder_version=_builder(obj["dataset"]), submitted=obj["submitted"],
         profile_definition=obj.get("profile_definition"),
+        family=base.get("family") if base else None,
     )
 
 

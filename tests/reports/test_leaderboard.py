@@ -19,6 +19,7 @@ from t2fpv_bench import cli
 from t2fpv_bench.dataset.format import BUILDER_VERSION
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import leaderboard as lb
+from t2fpv_bench.reports.baselines import dataset_family
 from t2fpv_bench.reports.methods import collect_runs, group_methods, method_average
 from t2fpv_bench.reports.protocol import BUDGET_PROFILES, protocol_label
 from t2fpv_bench.reports.submissions import Entry, load_entries, record_entry, write_entry
@@ -179,6 +180,36 @@ def test_baselines_join_every_group_of_their_dataset() -> None:
     assert [r.name for r in by[(HASH_B, "paper", FOLDS)].rows] == ["z"]  # another dataset
     (alone,) = lb.build_groups([base])  # no other entry on its dataset: a group of its own
     assert alone.label == "untrained" and alone.rows[0].min_ade == 3.0
+
+
+def test_a_bev_baseline_of_the_same_family_stands_beside_the_sim_groups() -> None:
+    def base(dataset: str, source: str, family: str, ade: float) -> Entry:
+        e = _entry(f"cv {source} {family}", ade, dataset=dataset, profile="untrained",
+                   kind="baseline", method=f"baseline:{dataset}")
+        e.dataset_source, e.family = source, family
+        return e
+
+    groups = lb.build_groups([_entry("m", 2.0), _entry("q", 1.0, ("eth", "hotel"),
+                                                       profile="quick"),
+                              base(HASH_A, "sim", "f" * 64, 3.0),
+                              base(HASH_B, "bev", "f" * 64, 0.5),
+                              base("c" * 64, "bev", "e" * 64, 0.1)])  # another family
+    by = {(g.dataset_hash, g.profile): g for g in groups}
+    for key in ((HASH_A, "paper"), (HASH_A, "quick")):
+        refs = by[key].references
+        assert [(r.name, r.kind, r.min_ade) for r in refs] == [(f"cv bev {'f' * 64}",
+                                                                 "reference", 0.5)]
+        assert by[key].rows[-1].kind == "baseline"  # the sim baseline is ranked, bev is not
+        table = lb.ranking_table(by[key])
+        assert table.rows[-1][:4] == [None, f"cv bev {'f' * 64}", "reference", lb.BEV_REFERENCE]
+    assert by[(HASH_B, "untrained")].references == []  # its own group, nothing beside it
+    manifest = {"raw_values": {"a": "1"}, "seed": 0}
+
+    class Fake:
+        def __init__(self, source: str) -> None:
+            self.manifest, self.builder_version = {**manifest, "source": source}, 4
+
+    assert dataset_family(Fake("sim")) == dataset_family(Fake("bev"))
 
 
 def test_stale_groups_say_so(tmp_path: Path) -> None:

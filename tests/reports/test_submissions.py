@@ -19,6 +19,7 @@ from t2fpv_bench.errors import BenchError, OutputError, SubmissionError
 from t2fpv_bench.evaluation import evaluate
 from t2fpv_bench.predictions import write_predictions
 from t2fpv_bench.raw import FOLDS, sha256_file
+from t2fpv_bench.reports.baselines import dataset_family
 from t2fpv_bench.reports.submissions import (
     EntryError,
     check_name,
@@ -299,7 +300,8 @@ def test_harness_baselines_are_entries_that_verify(tiny_report_ds, tmp_path, cap
     name = f"linear + cv (harness baseline, {Dataset.open(tiny_report_ds).content_hash[:12]})"
     assert (e.kind, e.name, e.profile) == ("baseline", name, "untrained")
     assert e.fold_set == FOLDS and written["record"]["baseline"] == {
-        "imputer": "linear", "predictor": "cv", "seed": 0}
+        "imputer": "linear", "predictor": "cv", "seed": 0,
+        "family": dataset_family(Dataset.open(tiny_report_ds))}
     # the predictions are made again, byte for byte, and every number compared
     assert cli.main(["submit", "--verify", str(path), "--dataset", str(tiny_report_ds)]) == 0
     assert "every stored number equal" in capsys.readouterr().out
