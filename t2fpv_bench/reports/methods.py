@@ -1,5 +1,6 @@
 """The runs of a report and the methods they pool: runs of one method (same plugins,
-configuration, options, profile) over several seeds give mean ± standard deviation."""
+configuration, options, training settings, profile) over several seeds give mean ± sample
+standard deviation; methods of one name that differ in their settings say how in their label."""
 
 from __future__ import annotations
 
@@ -11,7 +12,12 @@ import numpy as np
 
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
-from t2fpv_bench.reports.submissions import method_key, plugin_label
+from t2fpv_bench.reports.submissions import (
+    differing_settings,
+    method_key,
+    method_settings,
+    plugin_label,
+)
 from t2fpv_bench.runs.record import RunRecord, read_record
 
 
@@ -45,6 +51,7 @@ class Method:
     corrector: str | None
     profile: str
     runs: list[Run] = field(default_factory=list)
+    variant: str = ""
 
     @property
     def cofe(self) -> bool:
@@ -52,8 +59,10 @@ class Method:
 
     @property
     def label(self) -> str:
+        """``imputer + [corrector +] predictor``, with what sets it apart from a method of the
+        same plugins (``(training.lr=0.01)``) when there is one."""
         parts = [self.imputer] + ([self.corrector] if self.corrector else []) + [self.predictor]
-        return " + ".join(parts)
+        return " + ".join(parts) + (f" ({self.variant})" if self.variant else "")
 
     @property
     def seeds(self) -> list[int]:
@@ -120,6 +129,15 @@ def group_methods(runs: list[Run]) -> list[Method]:
             raise ReportError(f"{other.dir} and {run.dir} are the same method and seed "
                               f"({m.label}, seed {run.seed}); give one")
         m.runs.append(run)
+    by_label: dict[str, list[Method]] = {}
+    for m in methods.values():
+        by_label.setdefault(m.label, []).append(m)
+    for same in by_label.values():
+        if len(same) > 1:
+            settings = [method_settings(m.runs[0].record) for m in same]
+            keys = differing_settings(settings)
+            for m, st in zip(same, settings, strict=True):
+                m.variant = ", ".join(f"{k}={st.get(k, '-')}" for k in keys)
     order = {"vrnn": 0, "avrnn": 1, "sgnet": 2, "linear": 0, "smooth": 1, "naomi": 2}
     return sorted(methods.values(), key=lambda m: (
         order.get(m.predictor, 9), m.predictor, order.get(m.imputer, 9), m.imputer, m.cofe,

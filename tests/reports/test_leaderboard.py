@@ -129,6 +129,9 @@ def test_training_settings_make_another_row(tiny_report_ds: Path, tmp_path: Path
     rows = {r.name: r.seeds for r in group.rows}
     assert rows == {"linear + vrnn (training.lr=1e-05)": [1, 2],
                     "linear + vrnn (training.lr=0.01)": [2]}
+    # the report's methods: the same split, the same labels
+    methods = {m.label: m.seeds for m in group_methods(collect_runs([tmp_path / "runs"]))}
+    assert methods == rows
 
 
 def test_ties_share_a_rank() -> None:
