@@ -313,9 +313,9 @@ def _cell_name(cell: tuple[str, str, bool]) -> str:
 
 
 def table3(group: Group) -> Table | None:
-    """The paper's Table III layout for the group's reproduced cells: one row per predictor,
-    columns imputer x CoFE, cells ``ours (paper)`` as ``minADE/minFDE``; None when no row of
-    the group reproduces a cell."""
+    """The paper's Table III layout for the group's complete 5-fold rows of Table III cells
+    (ours beside the paper's): one row per predictor, columns imputer x CoFE, cells
+    ``ours (paper)`` as ``minADE/minFDE``; None when the group has no such row."""
     cells = {r.cell: r for r in group.rows if r.cell is not None}
     if not cells:
         return None
