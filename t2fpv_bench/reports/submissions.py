@@ -6,7 +6,8 @@ An entry is one JSON file, either
   schema, :mod:`t2fpv_bench.runs.record`), or
 * an **external entry** (``schema/submission.schema.json``): a predictions file scored by the
   harness (:func:`t2fpv_bench.evaluation.evaluate`: it takes the minimum over K itself), with
-  the file's sha256 and size, the dataset's hash, the submitter's name and ``meta``.  The
+  the file's sha256 and size, the dataset's hash, the submitter's name and ``meta``, and the
+  harness that scored it (package version, git commit, dirty flag).  The
   predictions file itself stays out of the repository; :func:`verify_entry` re-scores it.
 
 :func:`load_entries` reads every ``*.json`` of a directory into :class:`Entry` views (one per
@@ -27,7 +28,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from t2fpv_bench import __version__
 from t2fpv_bench.errors import OutputError, SubmissionError
 from t2fpv_bench.jsonio import dumps, read_json, write_json_atomic
 from t2fpv_bench.raw import FOLDS, sha256_file
@@ -190,6 +190,7 @@ def score_submission(
     scoring; ``baseline`` (``{"imputer", "predictor", "seed"}``) marks a harness baseline
     (profile ``untrained``)."""
     from t2fpv_bench.evaluation import evaluate
+    from t2fpv_bench.training.provenance import code_version
 
     check_name(name)
     if baseline is not None:
@@ -217,7 +218,7 @@ def score_submission(
         "folds": folds,
         "average": average,
         "all_folds": bool(result["all_folds"]),
-        "scored_by": {"package_version": __version__},
+        "scored_by": code_version(),
         "submitted": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
     }
     if baseline is not None:
@@ -348,6 +349,8 @@ def entry_from_obj(obj: dict[str, Any], path: Path) -> Entry:
         builder_version=_builder(obj["dataset"]), submitted=obj["submitted"],
         profile_definition=obj.get("profile_definition"),
         family=base.get("family") if base else None,
+        git_commit=obj["scored_by"].get("git_commit"),
+        git_dirty=obj["scored_by"].get("git_dirty"),
     )
 
 

@@ -124,9 +124,9 @@ def test_reports_never_import_the_training_code() -> None:
         for node in ast.walk(ast.parse(path.read_text())):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            for n in names:  # the profiles are definitions that records name, not code
-                assert n == "t2fpv_bench.training.profiles" or not n.startswith(banned), \
-                    f"{path.name} imports {n}"
+            for n in names:  # profiles and provenance are what records name, not training
+                assert n in ("t2fpv_bench.training.profiles", "t2fpv_bench.training.provenance"
+                             ) or not n.startswith(banned), f"{path.name} imports {n}"
 
 
 def test_trajectory_panels_use_recorded_histories(tiny_report_ds, tmp_path) -> None:

@@ -35,6 +35,7 @@ from t2fpv_bench.reports.submissions import (
 )
 from t2fpv_bench.runs.record import RecordError, read_record
 from t2fpv_bench.training.profiles import PROFILES
+from t2fpv_bench.training.provenance import code_version
 from tests.reports.support import make_predictions
 
 
@@ -66,6 +67,7 @@ def test_submit_scores_with_the_harness_min_over_k(tiny_report_ds, tmp_path) -> 
     assert entry["profile"] == "paper" and entry["meta"] == {"paper": "x"}
     assert entry["profile_definition"] == PROFILES["paper"].to_dict()
     assert entry["dataset"]["builder_version"] == ds.builder_version
+    assert entry["scored_by"] == code_version()  # the harness: version, git commit, dirty flag
     path = write_entry(entry, tmp_path / "subs", "mine")
     assert read_entry(path).folds["eth"]["min_ade"] == entry["folds"]["eth"]["min_ade"]
     with pytest.raises(OutputError, match="already exists"):
