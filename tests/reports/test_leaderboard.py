@@ -317,15 +317,19 @@ def test_an_empty_submissions_folder_never_replaces_a_leaderboard(subs: Path, tm
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     empty = tmp_path / "empty"
     empty.mkdir()
+    with pytest.raises(lb.OutputError, match=r"empty holds no entry \(\*\.json\); refusing to "
+                                             "replace the leaderboard in .* --force"):
+        lb.write_leaderboard(load_entries(empty), out, source=str(empty))
     assert cli.main(["leaderboard", str(empty), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "holds no entry" in err and "--force" in err
+    assert len(err.splitlines()) == 1 and "--force" in err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "results"]
     assert cli.main(["leaderboard", str(empty), "--out", str(out), "--force"]) == 0
     assert "No entries." in (out / "leaderboard.html").read_text()
     fresh = tmp_path / "fresh"  # nothing to replace: empty pages are fine
     assert cli.main(["leaderboard", str(empty), "--out", str(fresh)]) == 0
+    assert (fresh / "leaderboard.html").is_file()
 
 
 def test_the_same_run_twice_is_refused(grid: Path, tmp_path: Path) -> None:
