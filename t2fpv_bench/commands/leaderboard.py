@@ -6,7 +6,8 @@ temporary directory renamed into place).  Entries are ranked by average minADE o
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
 naming the file and field.  An --out directory that already holds files is replaced only with
---force.  The ranking is also printed (--format, --json).
+--force (so a DIR without entries never replaces a leaderboard by accident either).  The
+ranking is also printed (--format, --json).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
     p.add_argument("--force", action="store_true",
-                   help="replace the pages of an --out directory that already holds files")
+                   help="replace the pages of an --out directory that already holds files "
+                   "(also with empty pages, when DIR holds no entry)")
     add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
@@ -43,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise OutputError(f"leaderboard directory {out} already holds files (pass --force to "
                           "replace them)")
-    groups = write_leaderboard(entries, out, source=args.submissions)
+    groups = write_leaderboard(entries, out, source=args.submissions, force=args.force)
     if args.json:
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
         return 0
