@@ -9,7 +9,8 @@ predictor seed :func:`chunk_seed` ``(seed, i)``, so results are the same on ever
 ``seed`` and ``batch_scenes`` (changing ``batch_scenes`` changes the chunks and hence the samples
 of a stochastic predictor).  Plugins only ever receive a :class:`~t2fpv_bench.batch.SceneBatch`
 (no ground truth).  A ``torch.nn.Module`` plugin receives torch tensors (float32, on the device of
-its parameters) and runs in eval mode under ``torch.no_grad()``, with torch's global RNG seeded by
+its parameters) and runs in eval mode under ``torch.inference_mode()`` (no autograd and no
+version counting; what it returns is converted to numpy), with torch's global RNG seeded by
 the chunk seed inside ``torch.random.fork_rng`` (the caller's RNG state is left alone); any other
 plugin receives numpy arrays (float64 histories).
 """
@@ -228,7 +229,8 @@ def _checked(value: Any, shape: tuple[int, ...], plugin: Any, method: str) -> np
 
 @contextlib.contextmanager
 def _inference_mode(*plugins: Any) -> Iterator[None]:
-    """Eval mode and ``torch.no_grad()`` for torch plugins; restores training flags after."""
+    """Eval mode and ``torch.inference_mode()`` for torch plugins; restores training flags
+    after."""
     modules = [p for p in plugins if p is not None and is_torch_module(p)]
     if not modules:
         yield
@@ -239,7 +241,7 @@ def _inference_mode(*plugins: Any) -> Iterator[None]:
     try:
         for m in modules:
             m.eval()
-        with torch.no_grad():
+        with torch.inference_mode():
             yield
     finally:
         for m, flag in zip(modules, flags, strict=True):

@@ -156,7 +156,7 @@ class SGNetPredictor(nn.Module, Predictor):
     def predict(self, batch: SceneBatch, history: Any, k: int = 20, seed: int = 0) -> Tensor:
         """K futures [A, k, 12, 2] (world metres) from the prior, seeded by ``seed``."""
         del batch  # SGNet sees only the (imputed/corrected) history
-        with torch.no_grad():
+        with torch.inference_mode():
             hist = self._tensor(history)
             a = hist.shape[0]
             gen = torch.Generator().manual_seed(int(seed))
@@ -164,11 +164,11 @@ class SGNetPredictor(nn.Module, Predictor):
             eps = eps.to(device=hist.device, dtype=hist.dtype)
             if a == 0:
                 return hist.new_zeros(0, int(k), PRED_LEN, 2)
-            enc = self._encode(hist)
-            mu, logvar = self.p_z_x(enc.dec_hidden[:, -1]).chunk(2, dim=-1)
+            dec_hidden, goal_gi = self._encode_last(hist)
+            mu, logvar = self.p_z_x(dec_hidden).chunk(2, dim=-1)
             z = mu[:, None] + eps * torch.exp(0.5 * logvar)[:, None]
-            h0 = self._decoder_start(enc.dec_hidden[:, -1], z)
-            offsets = self._decode_fast(h0, enc.goal_gi[:, -1])
+            h0 = self._decoder_start(dec_hidden, z)
+            offsets = self._decode_fast(h0, goal_gi)
             return hist[:, -1, None, None, :] + offsets
 
     # ------------------------------------------------------------------ training internals
@@ -227,28 +227,43 @@ class SGNetPredictor(nn.Module, Predictor):
     def _encode(self, hist: Tensor) -> _Encoded:
         """Run the encoder and goal estimator over the 8 history steps."""
         feats = motion_features(hist)
+        state, goal_h = self._encoder_states(feats)
+        goal_traj = self.regressor(self.goal_hidden_to_traj(goal_h))
+        return _Encoded(feats, self.enc_to_dec_hidden(state), goal_traj, self._goal_gi(goal_h))
+
+    def _encode_last(self, hist: Tensor) -> tuple[Tensor, Tensor]:
+        """What the test decodes from: the last step's decoder state [A, 96] and goal gates
+        [A, 12, 288] (the same values as :meth:`_encode`'s last step, the rest not computed)."""
+        state, goal_h = self._encoder_states(motion_features(hist), keep_last=True)
+        return self.enc_to_dec_hidden(state[:, -1]), self._goal_gi(goal_h[:, -1])
+
+    def _encoder_states(self, feats: Tensor, keep_last: bool = False) -> tuple[Tensor, Tensor]:
+        """Encoder states [A, 8, 96] and goal-estimator states [A, 8, 12, 24] of the motion
+        features [A, 8, 4]; with ``keep_last`` only the last step's (shapes [A, 1, ...])."""
         cell = self.traj_enc_cell
         hid = self.hidden_size
         gi_x = F.linear(self.feature_extractor(feats), cell.weight_ih[:, :hid], cell.bias_ih)
         w_goal = cell.weight_ih[:, hid:]
-        h = hist.new_zeros(hist.shape[0], hid)
+        h = feats.new_zeros(feats.shape[0], hid)
         states, goals = [], []
         gi_steps = gi_x.unbind(1)
         gi = gi_steps[0]  # the first step's goal input is zero
         for t in range(OBS_LEN):
             h = gru_gates(gi, h, cell.weight_hh, cell.bias_hh)
             goal_h = self._goal_rollout(self.enc_to_goal_hidden(h))  # [A, 12, 24]
-            states.append(h)
-            goals.append(goal_h)
+            if not keep_last or t + 1 == OBS_LEN:
+                states.append(h)
+                goals.append(goal_h)
             if t + 1 < OBS_LEN:
                 gi = gi_steps[t + 1] + self._attend(self.goal_to_enc(goal_h)) @ w_goal.t()
-        state = torch.stack(states, dim=1)  # [A, 8, 96]
-        goal_h = torch.stack(goals, dim=1)  # [A, 8, 12, 24]
-        goal_traj = self.regressor(self.goal_hidden_to_traj(goal_h))
+        return torch.stack(states, dim=1), torch.stack(goals, dim=1)
+
+    def _goal_gi(self, goal_h: Tensor) -> Tensor:
+        """Goal part of the decoder GRU input gates (+ b_ih) [..., 12, 288] of every decoder
+        step, from goal-estimator states [..., 12, 24]."""
         goal_dec = self._goal_per_decoder_step(self.goal_to_dec(goal_h))
         dcell = self.dec_cell
-        goal_gi = F.linear(goal_dec, dcell.weight_ih[:, : self.goal_size], dcell.bias_ih)
-        return _Encoded(feats, self.enc_to_dec_hidden(state), goal_traj, goal_gi)
+        return F.linear(goal_dec, dcell.weight_ih[:, : self.goal_size], dcell.bias_ih)
 
     def _goal_rollout(self, goal_hidden: Tensor) -> Tensor:
         """The 12 goal-estimator states [A, 12, 24], the first input being zero."""
@@ -317,14 +332,14 @@ class SGNetPredictor(nn.Module, Predictor):
         out = h0.new_empty(g, k, PRED_LEN, 2)
         per = max(1, _CHUNK_ROWS * torch.get_num_threads() // k)
         with torch.no_grad():
-            w_lin = lin.weight.t().contiguous()
+            # the two products of h with a bias, [dec_hidden_to_input | n-gate part], in one
+            w_h = torch.cat([lin.weight.t(), cell.weight_hh[2 * hid :].t().mul(2.0)], dim=1)
+            b_h = torch.cat([lin.bias, cell.bias_hh[2 * hid :] * 2.0])  # x2: see tanh below
             w_h_rz = cell.weight_hh[: 2 * hid].t().contiguous()
-            w_h_n = cell.weight_hh[2 * hid :].t().mul(2.0).contiguous()  # x2: see tanh below
             w_i_rz = cell.weight_ih[: 2 * hid, self.goal_size :].t().contiguous()
             w_i_n = cell.weight_ih[2 * hid :, self.goal_size :].t().mul(2.0).contiguous()
             start_rz = goal_gi[..., : 2 * hid] + cell.bias_hh[: 2 * hid]  # [G, 12, 192]
             start_n = goal_gi[..., 2 * hid :] * 2.0  # [G, 12, 96]
-            b_h_n = cell.bias_hh[2 * hid :] * 2.0
             for g0 in range(0, g, per):
                 g1 = min(g, g0 + per)
                 gc, n = g1 - g0, (g1 - g0) * k
@@ -333,14 +348,14 @@ class SGNetPredictor(nn.Module, Predictor):
                 rz = h0.new_empty(n, 2 * hid)
                 cand = h0.new_empty(n, hid)
                 for s in range(PRED_LEN):
-                    d = torch.addmm(lin.bias, h, w_lin)
+                    both = torch.addmm(b_h, h, w_h)
+                    d, gh_n = both[:, :hid], both[:, hid:]
                     if norm is not None:
                         d = F.layer_norm(d, norm.normalized_shape, norm.weight, norm.bias,
                                          norm.eps)
                     d = d.relu_()
                     rz.view(gc, k, -1).copy_(start_rz[g0:g1, s, None, :])
                     rz.addmm_(h, w_h_rz).addmm_(d, w_i_rz).sigmoid_()
-                    gh_n = torch.addmm(b_h_n, h, w_h_n)
                     cand.view(gc, k, -1).copy_(start_n[g0:g1, s, None, :])
                     # tanh(x) = 2 sigmoid(2x) - 1, the factor 2 being folded into the weights
                     cand.addmm_(d, w_i_n).addcmul_(rz[:, :hid], gh_n).sigmoid_()

@@ -194,7 +194,7 @@ class VRNNPredictor(nn.Module, Predictor):
 
     def predict(self, batch: SceneBatch, history: Any, k: int = 20, seed: int = 0) -> Tensor:
         """K futures [A, k, 12, 2] (world metres) rolled from the prior, seeded by ``seed``."""
-        with torch.no_grad():
+        with torch.inference_mode():
             hist = self._tensor(history)
             a, steps = hist.shape[0], hist.shape[1]
             if a == 0:
