@@ -192,3 +192,27 @@ def test_bad_arguments() -> None:
         run_inference(_batch(), LinearImputer(), CVPredictor(), k=0)
     with pytest.raises(ValueError):
         run_inference(_batch(), LinearImputer(), CVPredictor(), batch_scenes=0)
+
+
+class _ModePredictor(torch.nn.Module, Predictor):
+    """Records whether autograd is off and inference mode on while it predicts."""
+
+    name = "test-mode"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gain = torch.nn.Parameter(torch.ones(()))
+        self.modes: list[tuple[bool, bool, bool]] = []
+
+    def predict(self, batch: SceneBatch, history: Any, k: int = 20, seed: int = 0) -> Any:
+        self.modes.append((torch.is_grad_enabled(), torch.is_inference_mode_enabled(),
+                           self.training))
+        return (history[:, -1:, None] * self.gain).expand(-1, k, 12, -1)
+
+
+def test_torch_plugins_predict_in_eval_and_inference_mode() -> None:
+    model = _ModePredictor().train()
+    pred = run_inference(_batch(), LinearImputer(), model, k=2, batch_scenes=3)
+    assert pred.shape[1:] == (2, 12, 2) and len(model.modes) == 3
+    assert set(model.modes) == {(False, True, False)}
+    assert model.training  # the caller's flag is restored

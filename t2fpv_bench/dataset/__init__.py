@@ -136,6 +136,14 @@ class SplitData:
                              scene_start=start, gt_hist=a["gt_hist"][rows],
                              gt_fut=a["gt_fut"][rows])
 
+    def subset(self, scenes: Any) -> SplitData:
+        """The split restricted to the given scenes, in the given order: every per-agent array
+        keeps their rows, ``scene_start`` is rebuilt, ``raw_files`` is kept."""
+        rows, start = self._rows(scenes)
+        arrays = {k: v if k == "raw_files" else v[rows] for k, v in self.arrays.items()}
+        arrays["scene_start"] = start
+        return SplitData(self.fold, self.split, arrays)
+
     def agent_keys(self) -> dict[str, np.ndarray]:
         """Return the stable key of every agent: raw_file (<U), window_start, ego_id, agent_id."""
         a = self.arrays

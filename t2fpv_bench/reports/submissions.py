@@ -186,7 +186,16 @@ def record_entry(run: str | Path) -> tuple[dict[str, Any], str]:
     if record.status != "complete" or not record.folds:
         raise EntryError(f"{path}: run status is {record.status!r} with {len(record.folds)} "
                          "finished folds; only complete runs can be entries")
+    _refuse_subset(record.to_dict(), path)
     return record.to_dict(), record.run
+
+
+def _refuse_subset(rec: dict[str, Any], path: Path) -> None:
+    """Refuse a record whose test split was only partly scored (``scored_subset``, smoke)."""
+    part = [f for f, r in rec["folds"].items() if r.get("scored_subset")]
+    if part:
+        raise EntryError(f"{path}: folds {', '.join(part)} scored only a subset of their test "
+                         "scenes (profile smoke); such runs are never ranked")
 
 
 def read_entry(path: str | Path) -> Entry:
@@ -207,6 +216,7 @@ def read_entry(path: str | Path) -> Entry:
             record = read_record(path)
         except RecordError as exc:
             raise EntryError(str(exc)) from None
+        _refuse_subset(record.to_dict(), path)
         return _from_record(record.to_dict(), path)
     raise EntryError(f"{path}: neither a run record (schema_version) nor an external entry "
                      f"(entry_format {ENTRY_FORMAT!r})")

@@ -20,6 +20,7 @@ from t2fpv_bench.runs.stages import (
     guarded,
     train_imputer,
     train_predictor,
+    val_subset,
 )
 from t2fpv_bench.training.checkpoint import seed_everything
 from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
@@ -77,6 +78,14 @@ class FoldRunner:
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")
+        scored = val_subset(test.num_scenes, self.profile.max_test_scenes, self.seed)
+        subset = None
+        if scored is not None:  # the profile's fixed seeded subset (smoke); never ranked
+            full = test
+            test = full.subset(scored)
+            subset = {"scenes": test.num_scenes, "agents": test.num_agents,
+                      "of_scenes": full.num_scenes, "of_agents": full.num_agents,
+                      "seed": self.seed}
         batch = test.scene_batch()
         arrays = test.arrays
         pred_rel = Path("predictions") / f"{fold}.npz"
@@ -123,6 +132,7 @@ class FoldRunner:
             test_time_s=time.perf_counter() - t0,
             predictions=pred_rel.as_posix(),
             predictions_sha256=sha256_file(self.run_dir / pred_rel),
+            scored_subset=subset,
         )
         return record, {"fingerprint": self.fingerprint, **record.to_dict()}
 

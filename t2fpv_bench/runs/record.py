@@ -64,6 +64,10 @@ class FoldRecord:
     test_time_s: float
     predictions: str
     predictions_sha256: str
+    #: None when the whole test split was scored; else which part was (the ``smoke`` profile's
+    #: fixed seeded scene subset): ``scenes``, ``agents``, ``of_scenes``, ``of_agents``,
+    #: ``seed``.  Records with a subset are never ranked.
+    scored_subset: dict[str, Any] | None = None
 
     @classmethod
     def from_dict(cls, obj: dict[str, Any]) -> FoldRecord:

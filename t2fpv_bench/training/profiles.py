@@ -1,8 +1,10 @@
 """Training profiles: how much of the reference training budget a run spends.
 
 A profile never changes the model, the optimiser or the data a run is *scored* on: the test split
-is always scored completely.  It only bounds the training budget (epochs, train batches per
-epoch) and the size of the validation subset used for model selection.  The profile's name is
+is scored completely, except under ``smoke``, which scores a fixed seeded subset of test scenes
+and says so in every fold record (``scored_subset``; such records are never ranked).  Otherwise
+it only bounds the training budget (epochs, train batches per epoch) and the size of the
+validation subset used for model selection.  The profile's name is
 part of every result record and of the run directory name, so numbers from different profiles
 never mix.
 """
@@ -24,7 +26,8 @@ class Profile:
     see different scenes); None = the whole train split.  ``max_val_scenes``: validation minADE
     for model selection on a fixed seeded subset of this many val scenes; None = all.
     ``imputer_epochs``: epochs of a trainable imputer's own stage; None = the imputer's reference
-    count (its ``default_epochs`` attribute).
+    count (its ``default_epochs`` attribute).  ``max_test_scenes``: score only a fixed seeded
+    subset of this many test scenes (the record's ``scored_subset`` says so); None = all.
     """
 
     name: str
@@ -33,10 +36,15 @@ class Profile:
     max_val_scenes: int | None
     imputer_epochs: int | None
     description: str
+    max_test_scenes: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the profile as a JSON-ready dict."""
-        return asdict(self)
+        """Return the profile as a JSON-ready dict (``max_test_scenes`` only when set, so the
+        profiles that score everything keep their recorded form)."""
+        out = asdict(self)
+        if out["max_test_scenes"] is None:
+            del out["max_test_scenes"]
+        return out
 
 
 PROFILES: dict[str, Profile] = {
@@ -66,7 +74,9 @@ PROFILES: dict[str, Profile] = {
         max_val_scenes=32,
         imputer_epochs=2,
         description="seconds per fold, for checking that a combination runs: 2 epochs of 3 "
-        "batches, model selection on 32 val scenes; the test split is still scored completely",
+        "batches, model selection on 32 val scenes; scores a fixed seeded subset of 500 test "
+        "scenes per fold (never ranked)",
+        max_test_scenes=500,
     ),
 }
 

@@ -192,6 +192,20 @@ def test_uniform_goal_attention_with_layer_norm() -> None:
     assert not torch.allclose(plain._attend(goals), goals.mean(dim=1))
 
 
+@pytest.mark.parametrize("layer_norm", [True, False])
+def test_encode_last_is_the_last_step_of_the_full_encoding(layer_norm: bool) -> None:
+    """The test path computes the decoder heads of the last encoder step only."""
+    torch.manual_seed(2)
+    m = SGNetPredictor(layer_norm=layer_norm).eval()
+    _, hist = _setup(num_scenes=4, dtype=torch.float32)
+    with torch.no_grad():
+        full = m._encode(hist)
+        dec_hidden, goal_gi = m._encode_last(hist)
+    assert dec_hidden.shape == (hist.shape[0], 96) and goal_gi.shape == (hist.shape[0], 12, 288)
+    torch.testing.assert_close(dec_hidden, full.dec_hidden[:, -1], rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(goal_gi, full.goal_gi[:, -1], rtol=1e-6, atol=1e-7)
+
+
 def test_fast_decoder_matches_autograd_decoder() -> None:
     torch.manual_seed(1)
     m = SGNetPredictor()
