@@ -12,8 +12,10 @@ Targets (2-core CPU, torch's default thread count, a batch of 150 agents, K = 20
 
 ``test_training_flops`` counts the floating-point operations of one training step of SGNet, VRNN
 and A-VRNN (``torch.utils.flop_counter``: matrix products only, forward and backward) and prints
-each model's achieved GFLOP/s beside the float32 matmul rate this CPU reaches (a 1024 x 1024
-``torch.mm``), so the distance to what the machine can do is visible.  Run it with ``-s``.
+each model's achieved GFLOP/s beside the float32 matmul rate this CPU reaches (a 512 x 512
+``torch.mm``), so the distance to what the machine can do is visible.  Run it with ``-s``.  It
+runs on one torch thread and times in process CPU time, as ``bench_inference.py`` does (the
+machine is shared: wall time charges the long steps for other processes' time slices).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ SGNET_TARGET_S = 0.5
 COFE_SGNET_TARGET_S = 0.6
 VRNN_TARGET_S = 0.15
 AVRNN_TARGET_S = 0.25
-MATMUL_SIZE = 1024
+MATMUL_SIZE = 512
 PEAK_RSS_BYTES = 4 * 1024**3
 
 
@@ -115,13 +117,14 @@ def test_avrnn_training_step(benchmark, training_batch) -> None:
 
 
 def _median_seconds(fn, rounds: int = 7, warmup: int = 2) -> float:
+    """Median process CPU time of ``fn``."""
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return statistics.median(times)
 
 
@@ -132,12 +135,21 @@ def _matmul_operands():
     return a, b, torch.empty(MATMUL_SIZE, MATMUL_SIZE)
 
 
-def test_training_flops(benchmark, training_batch, capsys) -> None:
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.benchmark(timer=time.process_time)
+def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
     """FLOPs of one training step per model and the GFLOP/s achieved, beside the float32 rate of
-    a square matmul (the benchmarked function)."""
+    a square matmul (the benchmarked function), one thread, CPU time."""
     batch, hist = training_batch
     a, b, out = _matmul_operands()
-    benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=7, iterations=1, warmup_rounds=2)
+    benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=50, iterations=1, warmup_rounds=2)
     peak = 2 * MATMUL_SIZE**3 / benchmark.stats.stats.median / 1e9
     benchmark.extra_info["matmul_gflops"] = peak
     rows = []

@@ -138,9 +138,11 @@ class SplitData:
 
     def subset(self, scenes: Any) -> SplitData:
         """The split restricted to the given scenes, in the given order: every per-agent array
-        keeps their rows, ``scene_start`` is rebuilt, ``raw_files`` is kept."""
+        keeps their rows, ``scene_start`` is rebuilt, the others (``raw_files``) are kept."""
         rows, start = self._rows(scenes)
-        arrays = {k: v if k == "raw_files" else v[rows] for k, v in self.arrays.items()}
+        n = self.num_agents
+        arrays = {k: v[rows] if k not in ("scene_start", "raw_files") and np.shape(v)[:1] == (n,)
+                  else v for k, v in self.arrays.items()}
         arrays["scene_start"] = start
         return SplitData(self.fold, self.split, arrays)
 
