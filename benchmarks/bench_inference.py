@@ -148,11 +148,14 @@ def test_predict(benchmark, base_classes, chunk, name: str, impl: str) -> None:
                                   "agents": float(hist.shape[0])}
 
 
-def test_inference_table(capsys) -> None:
-    """The table of the cases above, and the targets."""
+def test_inference_table(benchmark, capsys) -> None:
+    """The table of the cases above, and the targets (the benchmarked function is the table's
+    own arithmetic, so that ``--benchmark-only`` keeps this case)."""
     if "matmul" not in RESULTS or len(RESULTS) < 1 + 2 * len(MODELS):
         pytest.skip("run the whole module: the table needs every case")
-    mm = RESULTS["matmul"]["flops"] / RESULTS["matmul"]["seconds"] / 1e9
+    mm = benchmark.pedantic(
+        lambda: RESULTS["matmul"]["flops"] / RESULTS["matmul"]["seconds"] / 1e9, rounds=1,
+        iterations=1)
     rows, shares, speed = [], {}, {}
     for name in MODELS:
         for impl in ("base", "now"):
