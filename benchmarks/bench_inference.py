@@ -19,7 +19,9 @@ agents (the pipeline's default ``batch_scenes``).  FLOPs come from
 ``aten.addmm`` (torch's table misses the in-place product, which SGNet's decoder uses for almost
 all of its work: without it the counter sees 0.013 instead of 0.034 GFLOP per agent).
 
-``test_inference_table`` (last) prints the table (agents/s, GFLOP/s, share of the matmul rate,
+Each base case also checks that today's code draws the same samples (equal to 1e-6; whether
+they are bit-identical is recorded in ``extra_info``).  ``test_inference_table`` (last) prints
+the table (agents/s, GFLOP/s, share of the matmul rate,
 speed-up over the base) and holds the targets: each model's inference at >= 40 % of the matmul
 rate and SGNet >= 1.3x its base.  (The issue's 3x for SGNet rested on the counter's 0.013 GFLOP
 per agent; at the true 0.034, 3x the base would exceed the matmul rate itself.)
@@ -141,6 +143,11 @@ def test_predict(benchmark, base_classes, chunk, name: str, impl: str) -> None:
 
     out = run()
     assert out.shape == (hist.shape[0], K, 12, 2) and torch.isfinite(out).all()
+    if impl == "base":  # the same samples: the changes only reorder work (same RNG draws)
+        with torch.no_grad():
+            ours = now.predict(batch, hist, k=K, seed=1)
+        torch.testing.assert_close(ours, out, rtol=1e-6, atol=1e-6)
+        benchmark.extra_info["bit_identical_to_now"] = bool(torch.equal(ours, out))
     flops = _flops(run)
     seconds = _bench(benchmark, run, rounds=5)
     benchmark.extra_info.update(agents=hist.shape[0], gflop_per_agent=flops / hist.shape[0] / 1e9)
