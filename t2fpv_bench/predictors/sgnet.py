@@ -34,7 +34,8 @@ Speed: the 8 encoder steps are folded into the batch for the CVAE and the decode
 loss only back-propagates through the best sample, so all K samples are decoded once without
 autograd (in cache-sized chunks) to find it, and only that sample is decoded again with
 autograd: the same loss value and gradient as decoding all K with autograd, at a fraction of the
-cost.
+cost.  At test the encoder computes the decoder heads (state, goal gates) of the last step only,
+and all K samples share that one history encoding; the same values as the full encoding.
 """
 
 from __future__ import annotations
