@@ -147,8 +147,9 @@ BOOKTABS_NOTE = "% needs \\usepackage{booktabs} (\\toprule, \\midrule, \\bottomr
 #: Characters that become a space in every format: C0/C1 controls, line and paragraph
 #: separators, bidi embeddings, overrides and isolates.
 _BREAKS = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u2066-\u2069]")
-#: Characters Markdown (GitHub-flavoured) would read as markup, escaped with a backslash.
-_MD = frozenset("\\`*_[]<>&|~!:@#()")
+#: Characters Markdown (GitHub-flavoured) would read as markup, escaped with a backslash (with
+#: ``[`` and ``]`` escaped, ``!`` and ``(`` can start no image or link).
+_MD = frozenset("\\`*_[]<>&|~@")
 #: First characters that make a spreadsheet read a cell as a formula.
 _FORMULA = ("=", "+", "-", "@")
 _NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
@@ -175,8 +176,10 @@ def one_line(text: str) -> str:
 
 
 def md_escape(text: str) -> str:
-    """``text`` as literal Markdown (one line; no HTML, link, image, emphasis, code or pipe)."""
-    return "".join("\\" + ch if ch in _MD else ch for ch in one_line(text))
+    """``text`` as literal Markdown (one line; no HTML, link, autolink, image, emphasis, code or
+    pipe)."""
+    out = "".join("\\" + ch if ch in _MD else ch for ch in one_line(text))
+    return out.replace("://", "\\://")  # no bare-URL autolink
 
 
 def csv_text(text: str) -> str:

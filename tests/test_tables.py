@@ -31,8 +31,10 @@ def test_markdown_has_no_markup_and_one_line_per_row() -> None:
     name = row[2:-len(" | 1.235 |")]
     # every character that would be markup is backslash-escaped: no HTML, link, image,
     # emphasis, code span or cell break is left
-    assert re.search(r"(?<!\\)[<>\[\]()*`|!:]", name) is None, name
+    assert re.search(r"(?<!\\)[<>\[\]*`|]", name) is None, name
+    assert "http://" not in name  # every scheme's colon escaped: no autolink
     assert "\u202e" not in row and "\\<img src=http\\://" in name and "\\| d" in name
+    assert "!\\[i\\](http" in name
 
 
 def test_csv_defuses_formulas_and_keeps_one_record_per_line() -> None:

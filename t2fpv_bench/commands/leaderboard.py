@@ -6,8 +6,9 @@ temporary directory renamed into place).  Entries are ranked by average minADE o
 entries on the same dataset, profile and folds; the others form groups of their own, and the
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
 naming the file and field.  An --out directory that already holds files is replaced only with
---force.  The ranking is also printed (--format; --format csv prints exactly leaderboard.csv,
---format json and --json exactly leaderboard.json's content).
+--force (so a DIR without entries never replaces a leaderboard by accident either).  The
+ranking is also printed (--format; --format csv prints exactly leaderboard.csv, --format json
+and --json exactly leaderboard.json's content).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="entries directory (submissions)")
     p.add_argument("--out", default="results", metavar="DIR", help="output directory (results)")
     p.add_argument("--force", action="store_true",
-                   help="replace the pages of an --out directory that already holds files")
+                   help="replace the pages of an --out directory that already holds files "
+                   "(also with empty pages, when DIR holds no entry)")
     add_output_arguments(p, json_help='print the leaderboard as JSON')
     p.set_defaults(func=run)
 
@@ -49,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise OutputError(f"leaderboard directory {out} already holds files (pass --force to "
                           "replace them)")
-    groups = write_leaderboard(entries, out, source=args.submissions)
+    groups = write_leaderboard(entries, out, source=args.submissions, force=args.force)
     if args.json or args.format == "json":
         print(json.dumps(leaderboard_data(groups), sort_keys=True, allow_nan=False))
         return 0

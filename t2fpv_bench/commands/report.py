@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from t2fpv_bench.commands import add_output_arguments
@@ -58,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         dataset = Dataset.open(args.dataset)
     ctx = write_report(args.runs, args.out, dataset, args.scene, args.title,
                        args.interval_unit)
+    for warning in ctx["warnings"]:
+        print(f"t2fpv-bench: warning: {warning}", file=sys.stderr)
     if args.json or args.format == "json":
         print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
                           "cofe_effect": ctx["cofe_data"],

@@ -29,6 +29,7 @@ from t2fpv_bench.reports.html import HtmlTable, render, write_page
 from t2fpv_bench.reports.methods import (
     Method,
     ReportError,
+    Run,
     _stat,
     _test,
     collect_runs,
@@ -116,6 +117,24 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
     return panels, list(dict.fromkeys(notes))
 
 
+def run_status_warnings(runs: list[Run]) -> list[str]:
+    """One line per run whose record is not ``complete``: a ``running`` record whose process is
+    gone was killed, and a ``failed`` one stopped; either way only its finished folds are
+    reported."""
+    out = []
+    for r in runs:
+        status = r.record.get("status")
+        if status == "complete":
+            continue
+        why = ("its record still says 'running': the run was killed or is still going"
+               if status == "running" else f"its status is {status!r}")
+        if r.record.get("error"):
+            why += f" ({r.record['error']})"
+        out.append(f"{r.dir}: {why}; only its finished folds "
+                   f"({', '.join(r.folds) or 'none'}) are reported")
+    return out
+
+
 def build_report(paths: list[str | Path], dataset: Any = None,
                  scenes: list[str] | None = None, title: str | None = None,
                  unit: str = DEFAULT_CLUSTER) -> dict[str, Any]:
@@ -142,7 +161,7 @@ def build_report(paths: list[str | Path], dataset: Any = None,
              "finished (Avg), per method; " + (
                  "error bars: standard deviation over seeds (none for a single seed)"
                  if with_std else "one seed per method, so no error bars")}]
-    warnings: list[str] = []
+    warnings = run_status_warnings(runs)
     if dataset is not None:
         wanted = [parse_scene(s) for s in scenes] if scenes else (
             [default_scene(dataset, max(present, key=lambda f: sum(

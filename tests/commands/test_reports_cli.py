@@ -56,7 +56,7 @@ def test_submit_verify_and_leaderboard(setup, tiny_ds: Path, capsys) -> None:
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json",
                      "--force"]) == 0
     group = json.loads(capsys.readouterr().out)["groups"][0]
-    assert len(group["rows"]) == 3 and len(group["paper_rows"]) == 2  # paper rows apart
+    assert len(group["rows"]) == 3 and group["paper_rows"] == []  # one fold: no paper row
     (subs / "broken.json").write_text('{"entry_format": "t2fpv-bench-submission"}')
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--force"]) == 2
     err = capsys.readouterr().err

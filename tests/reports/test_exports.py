@@ -48,8 +48,8 @@ def results(subs: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_markdown_shows_the_name_as_text(results: Path) -> None:
     md = (results / "leaderboard.md").read_text()
     row = next(line for line in md.splitlines() if "HYPERLINK" in line and "| run |" in line)
-    assert re.search(r"(?<!\\)[<>\[\]()|]", row.split(" | ")[1]) is None  # all escaped
-    assert "<img" not in md.replace("\\<img", "") and "](" not in md.replace("\\]\\(", "")
+    assert re.search(r"(?<!\\)[<>\[\]|]", row.split(" | ")[1]) is None  # all escaped
+    assert "<img" not in md.replace("\\<img", "") and "](" not in md.replace("\\](", "")
 
 
 def test_csv_has_no_formula_cell(results: Path) -> None:
