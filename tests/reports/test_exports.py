@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from t2fpv_bench import cli
+from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import leaderboard as lb
 from t2fpv_bench.reports.html import render
 from t2fpv_bench.reports.submissions import load_entries, record_entry, write_entry
@@ -29,10 +30,13 @@ EVIL = ('=HYPERLINK("http://evil.example","x")<img src=http://evil.example/i.png
 @pytest.fixture(scope="module")
 def subs(grid: Path, tiny_report_ds: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     extra = tmp_path_factory.mktemp("exports-runs")
+    # a 5-fold group (the Table III layout and the paper's numbers stand only beside 5-fold
+    # averages): linear + vrnn over two seeds and the hostile predictor
+    five = [make_run(extra, tiny_report_ds, seed=s, folds=FOLDS, base=1.1) for s in (1, 2)]
     evil = make_run(extra, tiny_report_ds, predictor_name=EVIL, predictor_distribution="evil",
-                    folds=("eth", "hotel"), base=1.5)
+                    folds=FOLDS, base=1.5)
     out = tmp_path_factory.mktemp("exports-subs")
-    for i, run in enumerate([*sorted(grid.iterdir()), evil]):
+    for i, run in enumerate([*sorted(grid.iterdir()), *five, evil]):
         rec, _ = record_entry(run)
         write_entry(rec, out, f"entry-{i}")
     return out
@@ -75,22 +79,26 @@ def test_html_escapes_names_and_the_group_title(results: Path) -> None:
     assert "<img" not in html and "&lt;img src=http://evil.example/i.png&gt;" in html
     title = '<b id="t">stale</b>'
     page = render("leaderboard.html", groups=[{
-        "index": 1, "title": title, "differs": [title], "table": {
-            "id": "g", "title": "", "columns": [], "num": [], "rows": [], "notes": [],
-            "paper_rows": []}, "paper_rows": [], "table3": None}],
+        "index": 1, "title": title, "differs": [title], "stale": None, "profile": "p",
+        "table": {"id": "g", "title": "", "columns": [], "num": [], "rows": [], "notes": [],
+                  "paper_rows": []}, "paper_rows": [], "table3": None, "stored": [],
+        "stored_columns": [], "stored_notes": []}],
         source="subs", version="0", outputs=["x"])
     assert title not in page and "Group 1: &lt;b id=&#34;t&#34;&gt;stale&lt;/b&gt;" in page
 
 
 def test_json_rows_carry_lists_aligned_with_entries(results: Path) -> None:
     data = json.loads((results / "leaderboard.json").read_text())
-    g = data["groups"][0]
-    cofe = next(r for r in g["rows"] if r["entry"] == "linear + cofe + vrnn")
-    assert cofe["seeds"] == [1, 2] and len(cofe["entries"]) == 2
+    g = next(g for g in data["groups"] if len(g["folds"]) == 5)
+    plain = next(r for r in g["rows"] if r["entry"] == "linear + vrnn")
+    assert plain["seeds"] == [1, 2] and len(plain["entries"]) == 2
     assert all(len(r["entries"]) == max(len(r["seeds"]), 1) for r in g["rows"])
     assert [r["rank"] for r in g["rows"]] == list(range(1, len(g["rows"]) + 1))
-    (paper,) = [p for p in g["paper_rows"] if p["beside_rank"] == cofe["rank"]]
-    assert (paper["min_ade"], paper["min_fde"]) == (1.31, 1.84)
+    (paper,) = g["paper_rows"]  # apart from the ranked rows, beside linear + vrnn
+    assert paper["beside_rank"] == plain["rank"]
+    assert (paper["min_ade"], paper["min_fde"]) == (1.51, 2.08)
+    partial = next(g for g in data["groups"] if g["folds"] == ["eth", "hotel"])
+    assert partial["paper_rows"] == []  # never beside a partial average
 
 
 def test_cli_formats_print_the_written_files(subs: Path, tmp_path: Path, capsys) -> None:
