@@ -36,7 +36,16 @@ def environment() -> Any:
         lstrip_blocks=True,
     )
     env.globals["csp"] = CSP
+    env.filters["wbr"] = break_after_slash
     return env
+
+
+def break_after_slash(text: str) -> Any:
+    """``text`` escaped, with a line-break opportunity (``<wbr>``) after every ``/``, so that a
+    ``minADE/minFDE`` cell may wrap rather than widen its table past the page."""
+    from markupsafe import Markup, escape
+
+    return Markup("/<wbr>").join(escape(part) for part in str(text).split("/"))
 
 
 @dataclass

@@ -158,3 +158,17 @@ def test_pages_fit_at_1400_and_scroll_per_table_at_400(browser, pages, which) ->
         if box["svg"]:  # figures keep their natural size: their text stays readable
             assert box["svg"]["shown"] >= 0.99 * box["svg"]["natural"], (name, box)
 
+
+
+def test_the_committed_leaderboard_fits_at_1400(browser, tmp_path: Path) -> None:
+    # the committed submissions: 5-fold groups with long labels and reference rows
+    write_leaderboard(load_entries(Path(__file__).resolve().parents[2] / "submissions"),
+                      tmp_path / "results")
+    page, problems = _open(browser, tmp_path / "results" / "leaderboard.html",
+                           "committed-leaderboard-1400.png")
+    wide = page.evaluate(LAYOUT)
+    page.close()
+    assert problems == [] and wide["page"] <= 1400
+    for box in wide["boxes"]:
+        if box["table"]:
+            assert box["scroll"] <= box["client"] + 1, box
