@@ -30,6 +30,7 @@ from t2fpv_bench.constants import PRED_LEN, K
 from t2fpv_bench.errors import PluginError, SubmissionError
 from t2fpv_bench.metrics import SLICES, fold_average
 from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.tables import Table
 
 #: ``format`` field of the metadata :func:`predict` writes.
@@ -79,6 +80,7 @@ def predict(
 
     if batch_scenes < 1:
         raise PluginError(f"--batch-scenes must be >= 1, got {batch_scenes}")
+    seed = check_seed(seed)
     check_output_file(out, "predictions file", force)
     folds = list(dict.fromkeys(folds)) if folds else list(FOLDS)
     imp, imp_info = instantiate("imputer", imputer)

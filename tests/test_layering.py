@@ -11,8 +11,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "t2fpv_bench"
 #: Layer of each top-level module or subpackage; a module may import only its own layer or
 #: lower ones.
 LAYERS = {
-    **dict.fromkeys(("constants", "errors", "atomic", "arrays", "jsonio", "tables", "interp",
-                     "batch"), 0),
+    **dict.fromkeys(("constants", "errors", "seeds", "atomic", "arrays", "jsonio", "tables",
+                     "interp", "batch"), 0),
     **dict.fromkeys(("raw", "fetch"), 1),
     "perception": 2,
     "dataset": 3,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Any
 
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.training.profiles import Profile
 
 #: Devices a run can train and test on.
@@ -24,7 +26,9 @@ class RunError(BenchError):
 class RunConfig:
     """Everything that defines a run.  Plugin names are registry names or ``pkg.mod:Class``;
     ``*_options`` are the plugins' constructor keyword arguments (recorded in the result).
-    The config is never modified by :func:`~t2fpv_bench.runs.execute`."""
+    The config is never modified by :func:`~t2fpv_bench.runs.execute`.  Bad values (device,
+    threads, workers, a seed outside ``0 .. 2**63 - 1``, an lr that is not a finite number
+    above 0) raise :class:`RunError` here, before anything is written."""
 
     imputer: str
     predictor: str
@@ -53,6 +57,15 @@ class RunConfig:
                            f"{', '.join(DEVICES)}")
         if int(self.threads) < 1 or int(self.workers) < 1:
             raise RunError("threads and workers must be at least 1")
+        try:
+            check_seed(self.seed)
+        except BenchError as exc:
+            raise RunError(str(exc)) from None
+        lr = self.lr
+        if lr is not None and (isinstance(lr, bool) or not isinstance(lr, (int, float))
+                               or not math.isfinite(lr) or lr <= 0):
+            raise RunError(f"--lr {lr}: expected a finite number above 0 (or no --lr: the "
+                           "predictor's reference learning rate)")
 
     def options(self, kind: str) -> dict[str, Any]:
         """The constructor options of the ``kind`` plugin (a copy)."""

@@ -24,6 +24,7 @@ from t2fpv_bench.raw import FOLDS, cache_root
 from t2fpv_bench.runs.config import RunError
 from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
 from t2fpv_bench.runs.stages import guarded, train_imputer, validation_batch
+from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.tables import Table
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
 from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed, train_stage
@@ -47,6 +48,7 @@ def evaluate_imputation(
 ) -> dict[str, Any]:
     """History error of ``imputer`` [+ ``corrector``] on the test split of every fold."""
     prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    seed = check_seed(seed)
     folds = list(dict.fromkeys(folds or FOLDS))
     bad = [f for f in folds if f not in FOLDS]
     if bad:

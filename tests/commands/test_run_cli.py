@@ -62,6 +62,13 @@ def test_cofe_corrector_option_and_name(tiny_ds, tmp_path, capsys):
         (["--cofe-mode", "e2e"], "--cofe-mode needs --cofe"),
         (["--cofe", "--corrector", "other"], "contradict"),
         (["--threads", "0"], "at least 1"),
+        # a seed torch cannot take (traceback), a negative one, and learning rates the record
+        # schema refuses only after a whole fold has trained: all refused before any work
+        (["--seed", "99999999999999999999"], "--seed 99999999999999999999: expected an integer"),
+        (["--seed", "-5"], "--seed -5: expected an integer from 0"),
+        (["--lr", "-1"], "--lr -1.0: expected a finite number above 0"),
+        (["--lr", "nan"], "--lr nan: expected a finite number above 0"),
+        (["--lr", "0"], "--lr 0.0: expected a finite number above 0"),
     ],
 )
 def test_argument_errors_are_one_line(tiny_ds, tmp_path, capsys, extra, needle):
@@ -69,6 +76,25 @@ def test_argument_errors_are_one_line(tiny_ds, tmp_path, capsys, extra, needle):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and needle in err[0]
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**63)])
+def test_predict_impute_and_run_agree_on_seeds(tiny_ds, tmp_path, capsys, seed):
+    """One rule for every --seed: what ``run`` refuses, ``predict`` and ``impute`` refuse too
+    (``predict`` used to take -1), with the same line, before writing anything."""
+    lines = []
+    for argv in (_args(tiny_ds, tmp_path / "r", "--seed", seed),
+                 ["predict", "--imputer", "linear", "--predictor", "cv", "--dataset",
+                  str(tiny_ds), "--folds", "eth", "--out", str(tmp_path / "p.npz"),
+                  "--seed", seed],
+                 ["impute", "--imputer", "linear", "--dataset", str(tiny_ds), "--folds", "eth",
+                  "--profile", "smoke", "--no-progress", "--seed", seed]):
+        rc = cli.main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1, (argv[0], err)
+        lines.append(err[0])
+    assert len(set(lines)) == 1 and f"--seed {seed}: expected an integer from 0" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_unknown_plugin_is_one_line(tiny_ds, tmp_path, capsys):
