@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "occlusion (+ occlusion by other bodies), detector (+ detector noise and "
                    "misses, identity known; sim then adds the tracker)")
     add_build_arguments(p, "worker processes")
-    p.add_argument("--force", action="store_true", help="replace an existing --out directory")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out that is a t2fpv-bench dataset directory "
+                   "(anything else is refused untouched)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 

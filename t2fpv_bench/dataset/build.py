@@ -281,8 +281,10 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists (choose a new --out or remove it)")
-    check_output_dir(out, "dataset directory")  # before the perception, not after it
-    for stale in clean_stale_partials(out.parent):
+    check_replaceable(out)  # before the perception, not after it
+    check_output_dir(out, "dataset directory")
+    where = Path(os.path.abspath(out))  # its parent and name, also for ".", "x/.." or "/"
+    for stale in clean_stale_partials(where.parent):
         print(f"t2fpv-bench: removed {stale}, the unfinished output of a build that was killed",
               file=sys.stderr)
     params = _default_params(params)
@@ -321,8 +323,8 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
                         split_amota[i] += am
                         split_records[i].append(rec)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:12]}"
+    where.parent.mkdir(parents=True, exist_ok=True)
+    tmp = where.parent / f".{where.name}.partial-{uuid.uuid4().hex[:12]}"
     tmp.mkdir()
     lock = lock_partial(tmp)
     done = False
@@ -359,19 +361,66 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
         (tmp / MANIFEST).write_text(text, encoding="utf-8")
         (tmp / PARTIAL_LOCK).unlink()  # not part of the dataset (the open file keeps the lock)
-        if out.exists():
-            trash = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:12]}"
-            os.replace(out, trash)
-            os.replace(tmp, out)
+        if where.exists():
+            trash = where.parent / f".{where.name}.old-{uuid.uuid4().hex[:12]}"
+            os.replace(where, trash)
+            os.replace(tmp, where)
             shutil.rmtree(trash, ignore_errors=True)
         else:
-            os.replace(tmp, out)
+            os.replace(tmp, where)
         done = True
     finally:
         if not done:
             shutil.rmtree(tmp, ignore_errors=True)
         lock.close()
     return out
+
+
+def check_replaceable(out: str | os.PathLike[str]) -> None:
+    """Refuse, before any work, an ``out`` that a build could not put its result in: the
+    current directory or one holding it, the root, or (when ``out`` exists: ``--force``) a
+    directory that is not a t2fpv-bench dataset.  A dataset directory is a ``manifest.json``
+    (a JSON object with ``format_version`` and ``files``) and the files it lists, nothing
+    else; anything more (a user's file, a foreign directory) is refused and left untouched."""
+    out = Path(out)
+    where, cwd = Path(os.path.realpath(out)), Path(os.path.realpath(Path.cwd()))
+    if where == where.parent:
+        raise DatasetError(f"{out} is the file system's root; expected a new directory")
+    if where == cwd or where in cwd.parents:
+        raise DatasetError(f"{out} is the current directory or holds it; a build replaces its "
+                           "--out as a whole: choose a new directory")
+    if not out.exists():
+        return
+    if out.is_symlink() or not out.is_dir():
+        raise DatasetError(f"{out} exists and is not a directory: --force replaces a "
+                           "t2fpv-bench dataset directory only")
+    files = _dataset_files(out)
+    if files is None:
+        raise DatasetError(f"{out} is not a t2fpv-bench dataset directory (no readable "
+                           f"{MANIFEST} listing its files): --force replaces a dataset "
+                           "directory only; left untouched")
+    for path in sorted(out.rglob("*")):
+        rel = path.relative_to(out).as_posix()
+        if rel not in files and not (path.is_dir() and not path.is_symlink()
+                                     and any(f.startswith(f"{rel}/") for f in files)):
+            raise DatasetError(f"{out} holds {rel}, which is not part of its t2fpv-bench "
+                               "dataset: --force replaces a dataset directory only; left "
+                               "untouched (move that file away or choose a new --out)")
+
+
+def _dataset_files(root: Path) -> set[str] | None:
+    """The relative paths of a dataset directory's own files (its manifest and the files the
+    manifest lists), or None when ``root`` holds no readable dataset manifest."""
+    from t2fpv_bench.jsonio import read_json
+
+    try:
+        manifest = read_json(root / MANIFEST)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or "format_version" not in manifest \
+            or not isinstance(manifest.get("files"), dict):
+        return None
+    return {MANIFEST, *map(str, manifest["files"])}
 
 
 def _write_split(path: Path, arrays: dict[str, np.ndarray]) -> None:
