@@ -89,15 +89,22 @@ class PluginSet:
         return cls(classes, out_options)
 
     def make(self, kind: str) -> Any:
-        """A new instance of the ``kind`` plugin (None when the run has none)."""
+        """A new instance of the ``kind`` plugin (None when the run has none); whatever its
+        constructor raises (a real Ctrl-C aside) becomes a :class:`RunError` naming the plugin,
+        its options and the error."""
         plugin = self.classes[kind]
         if plugin is None:
             return None
         try:
             return plugin(**self.options[kind])
-        except (TypeError, ValueError) as exc:
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - plugin code: any failure (an allocation
+            # of a huge option, sys.exit) is the plugin's, said in one line naming it
+            from t2fpv_bench.registry import describe_failure
+
             raise RunError(f"{plugin_label(plugin)} cannot be built with options "
-                           f"{self.options[kind]}: {exc}") from None
+                           f"{self.options[kind]}: {describe_failure(exc)}") from None
 
     def defaults(self, kind: str) -> dict[str, Any] | None:
         """The configuration of the ``kind`` plugin built without options (None if it
@@ -109,8 +116,10 @@ class PluginSet:
             return self.make(kind).get_config()
         try:
             return plugin().get_config()
-        except Exception:  # a required option: every configuration is explicit
-            return None
+        except KeyboardInterrupt:
+            raise
+        except BaseException:  # noqa: BLE001 - a required option: every configuration is
+            return None  # explicit (and a constructor that fails is reported by make)
 
 
 def trainable(obj: Any) -> bool:
