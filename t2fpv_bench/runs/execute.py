@@ -20,6 +20,7 @@ from t2fpv_bench.jsonio import content_sha256, plain, read_json, write_json_atom
 from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs.config import RunConfig, RunError
 from t2fpv_bench.runs.fold import FoldRunner
+from t2fpv_bench.runs.identity import claim_run_dir
 from t2fpv_bench.runs.lock import run_lock
 from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_spec
 from t2fpv_bench.runs.record import SCHEMA_VERSION, FoldRecord, RunRecord, write_record
@@ -78,8 +79,7 @@ def run(config: RunConfig) -> dict[str, Any]:
     name = _name(plugins, profile, config.seed)
     run_dir = Path(config.out) if config.out is not None else Path("runs") / name
     check_output_dir(run_dir, "run directory")  # before the dataset build and any training
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with run_lock(run_dir):
+    with run_lock(run_dir):  # creates run_dir; removes it again if nothing was written
         return _run_locked(config, profile, folds, plugins, name, run_dir)
 
 
@@ -111,16 +111,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
     identity = plain(identity)
     fingerprint = content_sha256(identity)
 
-    ident_path = run_dir / "run.json"
-    if ident_path.exists():
-        old = read_json(ident_path)
-        if old.get("fingerprint") != fingerprint:
-            raise RunError(
-                f"{run_dir} holds a run with different settings (plugins, options, profile, "
-                "seed or dataset); pass another --out or remove that directory"
-            )
-    else:
-        write_json_atomic({"fingerprint": fingerprint, **identity}, ident_path)
+    claim_run_dir(run_dir, identity, fingerprint)
 
     record = RunRecord(
         run=name, status="running", plugins=identity["plugins"],

@@ -270,3 +270,107 @@ def test_default_dataset_key_follows_builder_parameters(raw_dir, monkeypatch) ->
 
     monkeypatch.setattr(build, "build_params", changed)
     assert runner.default_dataset_key(raw_dir) != before
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() if p.is_file() else b"<dir>"
+            for p in sorted(root.rglob("*"))}
+
+
+def _cli_run(*extra: str) -> list[str]:
+    return ["run", "--imputer", "linear", "--predictor", f"{SUP}:TinyPredictor", "--profile",
+            "smoke", "--folds", "eth", "--no-progress", *extra]
+
+
+def test_a_run_failing_before_any_work_leaves_nothing(tmp_path, monkeypatch, capsys):
+    """Bug: a run that failed before any work (missing --dataset, no raw data) left
+    ``runs/<name>/.lock`` behind."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("T2FPV_BENCH_RAW", str(tmp_path / "no-raw"))
+    for extra in (["--dataset", str(tmp_path / "missing")], []):
+        rc = cli.main(_cli_run(*extra))
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1, err
+        assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_before_any_work_leaves_nothing_and_keeps_a_given_directory(
+        tiny_ds, tmp_path, monkeypatch, capsys):
+    """Bug: Ctrl-C during the default build left the run directory with its lock file; a
+    directory the user made beforehand is kept (empty), never removed."""
+    import t2fpv_bench.dataset.cache as cache
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cache, "open_dataset", interrupted)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(_cli_run()) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["t2fpv-bench: interrupted"]
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "mine").mkdir()
+    assert cli.main(_cli_run("--out", "mine/r")) == 130
+    assert _tree(tmp_path) == {"mine": b"<dir>"}
+
+
+def test_the_corrected_command_takes_over_a_failed_run(tiny_ds, tmp_path, capsys):
+    """Bug: a run that failed in its first fold left ``run.json``, so the corrected command
+    (another lr) into the same directory was refused as "a run with different settings"."""
+    S.NaNPredictor.calls, S.NaNPredictor.fail_at = 0, 2  # epoch 2 of the first fold
+    out = tmp_path / "r"
+    argv = ["run", "--imputer", "linear", "--profile", "smoke", "--folds", "eth",
+            "--dataset", str(tiny_ds), "--out", str(out), "--no-progress"]
+    assert cli.main([*argv, "--predictor", f"{SUP}:NaNPredictor"]) == 2
+    capsys.readouterr()
+    assert json.loads((out / "result.json").read_text())["status"] == "failed"
+    assert (out / "checkpoints" / "eth.pt").is_file()
+    S.NaNPredictor.calls, S.NaNPredictor.fail_at = 0, 10**9
+    assert cli.main([*argv, "--predictor", f"{SUP}:NaNPredictor", "--lr", "0.01",
+                     "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["status"] == "complete" and record["training"]["lr"] == 0.01
+    assert json.loads((out / "run.json").read_text())["training"]["lr"] == 0.01
+
+
+def test_refusal_names_the_differing_settings_and_keeps_the_run(tiny_ds, tmp_path, capsys):
+    """Bug: the refusal said "(plugins, options, profile, seed or dataset)" whatever differed,
+    also when only the lr (or the device) did."""
+    out = tmp_path / "r"
+    base = ["--dataset", str(tiny_ds), "--out", str(out)]
+    assert cli.main(_cli_run(*base)) == 0
+    capsys.readouterr()
+    before = _tree(out)
+    assert cli.main(_cli_run(*base, "--lr", "0.5")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"t2fpv-bench: error: {out} holds a run with different settings "
+                   "(training.lr: 0.05 there, 0.5 now); pass another --out or remove that "
+                   "directory"]
+    assert _tree(out) == before
+
+
+def test_setting_differences_name_every_differing_leaf():
+    from t2fpv_bench.runs.identity import setting_differences
+
+    old = {"seed": 1, "device": "cuda", "training": {"lr": 0.1, "epochs": 2}, "gone": 1}
+    new = {"seed": 1, "device": "cpu", "training": {"lr": 0.2, "epochs": 2}}
+    assert setting_differences(old, new) == ["device: 'cuda' there, 'cpu' now",
+                                             "training.lr: 0.1 there, 0.2 now",
+                                             "gone: 1 there, None now"]
+    assert setting_differences(new, new) == []
+
+
+def test_run_lock_is_removed_and_won_again(tmp_path):
+    """Bug: the lock file outlived its run; a lock on an unlinked file would let two runs in."""
+    from t2fpv_bench.runs.lock import LOCK_NAME, run_lock
+
+    run_dir = tmp_path / "a" / "b"
+    with run_lock(run_dir):
+        assert (run_dir / LOCK_NAME).is_file()
+        with pytest.raises(RunError, match="in use by another"), run_lock(run_dir):
+            pass
+        (run_dir / "kept.txt").write_text("x")
+    assert _tree(tmp_path) == {"a": b"<dir>", "a/b": b"<dir>", "a/b/kept.txt": b"x"}
+    with run_lock(run_dir):
+        with pytest.raises(RunError, match="in use by another"), run_lock(run_dir):
+            pass
+    assert not (run_dir / LOCK_NAME).exists()
