@@ -15,16 +15,36 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; on success it replaces ``path``.
 
     On any exception the temporary file is removed and ``path`` is left as it was.  The parent
-    directory is created if needed.
+    directory is created if needed, and removed again (with any parents created) when the
+    write fails.  An OS error of the write that names no file (disk full: ENOSPC, EIO, EFBIG)
+    becomes an :class:`OutputError` naming ``path``.
     """
     path = Path(path)
+    created = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    done = False
     try:
         yield tmp
         os.replace(tmp, path)
+        done = True
+    except OSError as exc:
+        if exc.filename is None:  # a write into tmp: say which file it was for
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
+        if not done:
+            remove_empty_dirs(created)
+
+
+def remove_empty_dirs(dirs: list[Path]) -> None:
+    """Remove ``dirs`` (deepest first) while they are empty; stop at the first that is not."""
+    for directory in dirs:
+        try:
+            directory.rmdir()
+        except OSError:
+            break
 
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
@@ -50,13 +70,17 @@ def check_writable_dir(directory: str | os.PathLike[str], what: str) -> Path:
 
 def check_output_file(path: str | os.PathLike[str], what: str, force: bool = False) -> Path:
     """Check, before any work, that ``path`` can be written as a new file: not a directory,
-    not an existing file unless ``force``, its directory creatable and writable."""
+    not an existing file unless ``force``, its directory creatable and writable.  Creates
+    nothing."""
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{what} {path} is a directory; expected a file name")
     if path.exists() and not force:
         raise OutputError(f"{what} {path} already exists (pass --force to replace it)")
-    check_writable_dir(path.parent, what)
+    if path.parent.is_dir():
+        _probe(path.parent, f"cannot write {what} into {path.parent}")
+    else:  # created when the file is written (atomic_path), not before the work
+        check_output_dir(path.parent, f"directory of the {what}")
     return path
 
 

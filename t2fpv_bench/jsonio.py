@@ -41,10 +41,60 @@ def write_json_atomic(obj: Any, path: Path) -> None:
     write_bytes_atomic(Path(path), (dumps(obj) + "\n").encode("utf-8"))
 
 
-def read_json(path: Path) -> Any:
-    """Read a JSON file."""
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+#: Deepest nesting of arrays and objects a JSON text may have: t2fpv-bench's own files nest
+#: fewer than 10 levels; a deeper text is refused before parsing (the parser recurses).
+MAX_JSON_DEPTH = 100
+#: Largest JSON text read (bytes): t2fpv-bench's own files are well under a megabyte.
+MAX_JSON_BYTES = 64 * 1024 * 1024
+
+
+class JSONBoundError(ValueError):
+    """A JSON text is larger or nested deeper than the bound of a t2fpv-bench JSON file."""
+
+
+def read_json(path: Path, max_bytes: int | None = None) -> Any:
+    """Read a JSON file; one larger than ``max_bytes`` (default :data:`MAX_JSON_BYTES`) or
+    nested deeper than :data:`MAX_JSON_DEPTH` raises :class:`JSONBoundError` (a
+    ``ValueError``) before it is parsed, as malformed JSON raises ``ValueError``."""
+    path = Path(path)
+    limit = MAX_JSON_BYTES if max_bytes is None else int(max_bytes)
+    size = path.stat().st_size
+    if size > limit:
+        raise JSONBoundError(f"{size} bytes, larger than the {limit}-byte bound of a "
+                             "t2fpv-bench JSON file")
+    return loads_bounded(path.read_bytes().decode("utf-8"), limit)
+
+
+def json_depth(text: str | bytes) -> int:
+    """The deepest nesting of arrays and objects in JSON ``text`` (brackets inside strings
+    do not count), without parsing it."""
+    import re
+
+    import numpy as np
+
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    bare = np.frombuffer(re.sub(rb'"(?:[^"\\]|\\.)*"', b'""', data), dtype=np.uint8)
+    step = (np.isin(bare, (ord("["), ord("{"))).astype(np.int64)
+            - np.isin(bare, (ord("]"), ord("}"))))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def loads_bounded(text: str | bytes, max_bytes: int | None = None) -> Any:
+    """``json.loads(text)`` after checking it against :data:`MAX_JSON_BYTES` (or
+    ``max_bytes``) and :data:`MAX_JSON_DEPTH`; :class:`JSONBoundError` when it is over
+    either bound, the parser's ``ValueError`` when it is not JSON."""
+    limit = MAX_JSON_BYTES if max_bytes is None else int(max_bytes)
+    size = len(text.encode("utf-8")) if isinstance(text, str) else len(text)
+    if size > limit:
+        raise JSONBoundError(f"{size} bytes, larger than the {limit}-byte bound of a "
+                             "t2fpv-bench JSON file")
+    opening = text.count("[") + text.count("{") if isinstance(text, str) else \
+        text.count(b"[") + text.count(b"{")
+    depth = json_depth(text) if opening > MAX_JSON_DEPTH else opening  # no scan when few
+    if depth > MAX_JSON_DEPTH:
+        raise JSONBoundError(f"nested {depth} levels deep, deeper than the {MAX_JSON_DEPTH} "
+                             "levels a t2fpv-bench JSON file may have")
+    return json.loads(text)
 
 
 def plain(value: Any) -> Any:

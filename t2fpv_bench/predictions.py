@@ -35,6 +35,7 @@ import numpy as np
 from t2fpv_bench.batch import PRED_LEN
 from t2fpv_bench.dataset.npzio import NpzError, inspect_npz, read_npz, write_npz
 from t2fpv_bench.errors import SubmissionError
+from t2fpv_bench.jsonio import JSONBoundError, loads_bounded
 from t2fpv_bench.metrics import min_ade_fde, missing_fraction, summarize
 from t2fpv_bench.tables import plural
 
@@ -99,8 +100,7 @@ def write_predictions(
             arrays["metadata"] = np.array([json.dumps(metadata, sort_keys=True, allow_nan=False)])
         except (TypeError, ValueError) as exc:
             raise SubmissionError(f"predictions metadata is not plain JSON: {exc}") from exc
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_npz(path, arrays)
+    write_npz(path, arrays)  # creates the directory (removed again if the write fails)
     return path
 
 
@@ -149,9 +149,11 @@ def read_predictions(path: str | os.PathLike[str], max_bytes: int = MAX_BYTES) -
         if meta.dtype.kind != "U" or meta.size != 1 or meta.ndim > 1:
             raise SubmissionError(f"{path}: 'metadata' must be one string holding a JSON object")
         try:
-            metadata = json.loads(str(meta.reshape(-1)[0]))
-        except json.JSONDecodeError as exc:
-            raise SubmissionError(f"{path}: 'metadata' is not valid JSON: {exc}") from exc
+            metadata = loads_bounded(str(meta.reshape(-1)[0]))
+        except JSONBoundError as exc:  # bounded before parsing: the parser recurses
+            raise SubmissionError(f"{path}: 'metadata' is {exc}") from None
+        except ValueError as exc:
+            raise SubmissionError(f"{path}: 'metadata' is not valid JSON: {exc}") from None
         if not isinstance(metadata, dict):
             raise SubmissionError(f"{path}: 'metadata' must be a JSON object")
     pred = arrays.pop("pred")

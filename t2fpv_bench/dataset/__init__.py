@@ -11,7 +11,6 @@ Usage::
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from t2fpv_bench.dataset.format import (
 )
 from t2fpv_bench.dataset.npzio import read_npz
 from t2fpv_bench.errors import DatasetError
+from t2fpv_bench.jsonio import JSONBoundError, read_json
 from t2fpv_bench.raw import FOLDS, SPLITS, sha256_file
 
 __all__ = ["Dataset", "SplitData", "read_manifest", "verify_dataset"]
@@ -42,8 +42,10 @@ def read_manifest(root: Path) -> dict[str, Any]:
     if not path.is_file():
         raise DatasetError(f"{path}: missing (not a complete t2fpv-bench dataset directory)")
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        manifest = read_json(path)
+    except JSONBoundError as exc:  # bounded before parsing: the parser recurses
+        raise DatasetError(f"{path}: {exc}") from None
+    except ValueError as exc:  # UnicodeDecodeError, JSONDecodeError
         raise DatasetError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(manifest, dict):
         raise DatasetError(f"{path}: expected a JSON object")

@@ -188,8 +188,13 @@ def _finished_fold(run_dir: Path, fold: str, fingerprint: str) -> FoldRecord | N
     path = run_dir / "folds" / f"{fold}.json"
     if not path.exists():
         return None
-    rec = read_json(path)
-    pred = run_dir / rec.get("predictions", "")
+    try:
+        rec = read_json(path)
+    except (OSError, ValueError):  # damaged (or nested too deep): the fold runs again
+        return None
+    if not isinstance(rec, dict):
+        return None
+    pred = run_dir / str(rec.get("predictions", ""))
     if rec.get("fingerprint") != fingerprint or not pred.is_file():
         return None
     if sha256_file(pred) != rec.get("predictions_sha256"):

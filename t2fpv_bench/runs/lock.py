@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from t2fpv_bench.atomic import remove_empty_dirs
 from t2fpv_bench.runs.config import RunError
 
 LOCK_NAME = ".lock"
@@ -34,11 +35,7 @@ def run_lock(run_dir: Path) -> Iterator[None]:
             path.unlink(missing_ok=True)  # while still held: no one can hold this file now
             os.close(fd)
     finally:
-        for directory in created:  # deepest first; stops at the first one that holds files
-            try:
-                directory.rmdir()
-            except OSError:
-                break
+        remove_empty_dirs(created)
 
 
 def _acquire(path: Path, run_dir: Path) -> int:

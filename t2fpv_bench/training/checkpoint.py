@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from t2fpv_bench.atomic import atomic_path
-from t2fpv_bench.errors import BenchError
+from t2fpv_bench.errors import BenchError, OutputError
 
 #: Version of the checkpoint layout; a mismatch means "start this stage again".
 CHECKPOINT_VERSION = 1
@@ -66,11 +66,31 @@ def restore_rng(state: dict[str, Any]) -> None:
 
 
 def save_atomic(obj: dict[str, Any], path: Path) -> None:
-    """Write ``obj`` with ``torch.save`` to a temporary sibling, then rename it into place."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
+    """Write ``obj`` with ``torch.save`` to a temporary sibling, then rename it into place.
+    A failed write (disk full) raises one :class:`~t2fpv_bench.errors.OutputError` naming
+    ``path`` and the reason; nothing is left of the temporary file."""
+    try:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except RuntimeError as exc:  # torch's zip writer, failing after the OS error of a write
+        cause = _os_error_behind(exc)
+        if cause is None:
+            raise
+        raise OutputError(f"cannot write {path}: {cause.strerror or cause}") from None
+
+
+def _os_error_behind(exc: BaseException) -> OSError | None:
+    """The OS error ``exc`` was raised from or while handling, if any."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, OSError):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
