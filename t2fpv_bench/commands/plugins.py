@@ -3,9 +3,11 @@
 ``plugins list`` imports every registered plugin to show its version; a plugin that cannot be
 loaded is reported (stderr, or ``errors`` in ``--json``) without hiding the others, unless
 ``--strict``.  ``plugins doctor`` runs the conformance kit (:mod:`t2fpv_bench.testing`) on each
-plugin and prints one PASS/FAIL line per plugin; it exits 1 when any plugin fails.  Whatever a
-plugin raises while it is imported or checked (``sys.exit`` included, a real Ctrl-C aside) is
-that plugin's failure, never the tool's.
+plugin in a worker process (:mod:`t2fpv_bench.testing.doctor`) and prints one PASS/FAIL line
+per plugin; it exits 1 when any plugin fails.  Whatever a plugin raises while it is imported or
+checked (``sys.exit`` included, a real Ctrl-C aside), a check over its time limit
+(``--timeout``) and a plugin that ends the process (``os._exit``) are that plugin's failure,
+never the tool's.
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from typing import Any
 
 from t2fpv_bench import registry
 from t2fpv_bench.api import KINDS
-from t2fpv_bench.errors import PluginError
 from t2fpv_bench.tables import FORMATS
 
 _COLUMNS = ("kind", "name", "version", "api_version", "distribution", "origin")
@@ -45,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="plugin names or package.module:Class paths (default: every registered plugin)",
     )
     p_doc.add_argument("--json", action="store_true", help="print one JSON object")
+    p_doc.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                       help="time limit of each check and of importing each plugin (default "
+                       "120); a check over it is stopped and fails")
     p_doc.set_defaults(func=_doctor)
 
 
@@ -65,45 +69,11 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _doctor(args: argparse.Namespace) -> int:
-    from t2fpv_bench.testing import run_checks
+    from t2fpv_bench.testing.doctor import CHECK_TIMEOUT_S, examine
 
-    targets = _doctor_targets(args.names)
-    results: list[dict[str, Any]] = []
-    for kind, name, spec in targets:
-        entry: dict[str, Any] = {"name": name, "kind": kind}
-        try:
-            cls = registry.load_plugin(kind, name) if spec is None else spec.load()
-        except PluginError as exc:
-            entry.update(status="FAIL", checks_run=0, failed_checks=["load"],
-                         failed_check="load", message=str(exc))
-            results.append(entry)
-            continue
-        info = registry.describe_plugin(cls)
-        if ":" in name:  # a class given by path: show the name it is registered (or known) as
-            entry["name"] = info["name"]
-        entry.update({k: v for k, v in info.items() if k not in ("name", "kind")})
-        try:
-            checks = run_checks(cls, kind, name)
-        except KeyboardInterrupt:
-            raise
-        except BaseException as exc:  # noqa: BLE001 - plugin code (sys.exit included)
-            entry.update(status="FAIL", checks_run=0, failed_checks=["checks"],
-                         failed_check="checks",
-                         message=f"the plugin stopped the checks: "
-                                 f"{registry.describe_failure(exc)}")
-            results.append(entry)
-            continue
-        failed = [c for c in checks if not c.passed and c.expected_failure is None]
-        entry.update(
-            status="FAIL" if failed else "PASS",
-            checks_run=len(checks),
-            expected_failures={c.name: c.expected_failure for c in checks
-                               if c.expected_failure is not None},
-            failed_checks=[c.name for c in failed],
-            failed_check=failed[0].name if failed else None,
-            message=failed[0].message if failed else None,
-        )
-        results.append(entry)
+    timeout = CHECK_TIMEOUT_S if args.timeout is None else args.timeout
+    results = examine([(kind, name, spec is not None)
+                       for kind, name, spec in _doctor_targets(args.names)], timeout)
     ok = all(r["status"] == "PASS" for r in results)
     if args.json:
         print(json.dumps({"ok": ok, "results": results}, indent=2))

@@ -101,17 +101,24 @@ def expected_failures(obj_or_cls: Any, kind: str | None = None) -> dict[str, str
 
 
 def run_checks(
-    obj_or_cls: Any, kind: str | None = None, name: str | None = None
+    obj_or_cls: Any, kind: str | None = None, name: str | None = None,
+    on_check: Callable[[str, CheckResult | None], None] | None = None,
 ) -> list[CheckResult]:
-    """Run every check of one plugin; return the results (failures do not stop the run)."""
+    """Run every check of one plugin; return the results (failures do not stop the run).
+    ``on_check(name, None)`` is called as each check starts and ``on_check(name, result)``
+    as it ends (``plugins doctor`` times them)."""
     results = []
     for check in iter_checks(obj_or_cls, kind, name):
+        if on_check is not None:
+            on_check(check.name, None)
         try:
             check()
         except ConformanceError as exc:
             results.append(CheckResult(check.name, False, exc.detail, check.expected_failure))
         else:
             results.append(CheckResult(check.name, True, "", check.expected_failure))
+        if on_check is not None:
+            on_check(check.name, results[-1])
     return results
 
 

@@ -199,3 +199,71 @@ def test_real_ctrl_c_at_import_still_interrupts(capsys, tmp_path, monkeypatch) -
               {mod: "raise KeyboardInterrupt\n"}, monkeypatch)
     rc, out, err = run(capsys, "plugins", "list")
     assert rc == 130 and out == "" and err == "t2fpv-bench: interrupted\n"
+
+
+RUDE_PREDICTOR = """
+import os
+import sys
+import time
+
+from t2fpv_bench.api import Predictor
+
+
+class Plug(Predictor):
+    name = "{name}"
+    version = "1"
+    api_version = 1
+
+    def predict(self, batch, history, k=20, seed=0):
+        print("chatter from the plugin")  # must not reach the doctor's --json
+        if "{name}" == "hanger":
+            time.sleep(300)  # long past any --timeout the tests give
+        os._exit(5)
+"""
+
+
+def test_doctor_stops_a_hanging_check_and_examines_the_rest(capsys, tmp_path,
+                                                            monkeypatch) -> None:
+    """Bug: a plugin whose predict() hangs hung ``plugins doctor`` forever."""
+    mod = unique(tmp_path, "hanger")
+    fake_dist(tmp_path / "site", "hang-dist", {"t2fpv_bench.predictors": {"hanger": f"{mod}:Plug"}},
+              {mod: RUDE_PREDICTOR.format(name="hanger")}, monkeypatch)
+    rc, out, _ = run(capsys, "plugins", "doctor", "hanger", "cv", "--timeout", "1")
+    assert rc == 1
+    hanger, cv = out.splitlines()
+    assert hanger.startswith("FAIL  predictor  hanger")
+    assert hanger.endswith(": the check did not finish within 1 s (stopped; --timeout sets "
+                           "the limit)")
+    assert cv.startswith("PASS  predictor  cv")
+
+
+def test_doctor_survives_plugins_that_end_the_process(capsys, tmp_path, monkeypatch) -> None:
+    """Bug: a plugin calling os._exit at import or in a check ended the doctor with no output
+    (and a plugin's print went into the --json document)."""
+    at_import, in_check = unique(tmp_path, "diesimport"), unique(tmp_path, "diescheck")
+    fake_dist(tmp_path / "site", "die-dist",
+              {"t2fpv_bench.predictors": {"vanisher": f"{at_import}:Plug",
+                                          "dier": f"{in_check}:Plug"}},
+              {at_import: "import os\nos._exit(7)\n",
+               in_check: RUDE_PREDICTOR.format(name="dier")}, monkeypatch)
+    rc, out, _ = run(capsys, "plugins", "doctor", "vanisher", "dier", "cv", "--json")
+    assert rc == 1
+    doc = json.loads(out)  # nothing but the document on stdout
+    results = {r["name"]: r for r in doc["results"]}
+    assert list(results) == ["vanisher", "dier", "cv"]
+    assert results["vanisher"]["failed_check"] == "load"
+    assert results["vanisher"]["message"] == ("the plugin ended the process (exit code 7) "
+                                              "while it was imported")
+    assert results["dier"]["status"] == "FAIL"
+    assert results["dier"]["distribution"] == "die-dist"
+    assert results["dier"]["message"] == ("the plugin ended the process (exit code 5) during "
+                                          "this check")
+    assert results["cv"]["status"] == "PASS"
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_doctor_timeout_must_be_positive_and_finite(capsys, value) -> None:
+    rc, out, err = run(capsys, "plugins", "doctor", "cv", "--timeout", value)
+    assert rc == 2 and out == ""
+    assert err == f"t2fpv-bench: error: --timeout {float(value)}: expected a number of " \
+                  "seconds above 0\n"
