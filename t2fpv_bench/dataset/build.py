@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from t2fpv_bench import __version__
-from t2fpv_bench.atomic import check_output_dir
+from t2fpv_bench.atomic import check_output_dir, write_bytes_atomic
 from t2fpv_bench.dataset import balance
 from t2fpv_bench.dataset.assemble import (
     MIN_PIXELS,
@@ -359,7 +359,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         }
         manifest["content_hash"] = content_hash(manifest)
         text = json.dumps(manifest, indent=2, allow_nan=False) + "\n"
-        (tmp / MANIFEST).write_text(text, encoding="utf-8")
+        write_bytes_atomic(tmp / MANIFEST, text.encode("utf-8"))  # a full disk: named
         (tmp / PARTIAL_LOCK).unlink()  # not part of the dataset (the open file keeps the lock)
         if where.exists():
             trash = where.parent / f".{where.name}.old-{uuid.uuid4().hex[:12]}"
