@@ -13,8 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "t2fpv_bench"
 #: Layer of each top-level module or subpackage, or of a module inside one (the longest
 #: matching dotted name wins); a module may import only its own layer or lower ones.
 LAYERS = {
-    **dict.fromkeys(("constants", "errors", "atomic", "arrays", "jsonio", "tables", "interp",
-                     "batch", "progress"), 0),
+    **dict.fromkeys(("constants", "errors", "seeds", "atomic", "arrays", "jsonio", "tables",
+                     "interp", "batch", "progress"), 0),
     **dict.fromkeys(("raw", "fetch"), 1),
     "perception": 2,
     "dataset": 3,
