@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "t2fpv_bench"
 #: matching dotted name wins); a module may import only its own layer or lower ones.
 LAYERS = {
     **dict.fromkeys(("constants", "errors", "seeds", "atomic", "arrays", "jsonio", "tables",
-                     "interp", "batch"), 0),
+                     "interp", "batch", "progress"), 0),
     **dict.fromkeys(("raw", "fetch"), 1),
     "perception": 2,
     "dataset": 3,

@@ -42,15 +42,13 @@ from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.html import HtmlTable, render
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_III, paper_cell
 from t2fpv_bench.reports.protocol import UNTRAINED_PROFILE, profile_rank, protocol_label
-from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings
-from t2fpv_bench.tables import Table
+from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings, plugin_label
+from t2fpv_bench.reports.table3 import Cell, table3_layout
+from t2fpv_bench.tables import Table, md_escape
 
 #: Files :func:`write_leaderboard` writes.
 OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard.json",
            "table3.tex")
-#: Table III's column order: (imputer, cofe).
-TABLE3_COLUMNS = tuple((imp, cofe) for imp in ("linear", "smooth", "naomi")
-                       for cofe in (False, True))
 
 
 @dataclass
@@ -288,8 +286,9 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
                   r.ade_std, group.profile, group.dataset_hash[:12])
         if r.cell is not None:
             pade, pfde = PAPER_TABLE_III[r.cell]
+            shown = (pade, pfde) if wide else (f"{pade:.2f}", f"{pfde:.2f}")  # as printed
             table.add(None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
-                      "paper's number", "-", *[None] * len(fold_cols), pade, pfde, None,
+                      "paper's number", "-", *[None] * len(fold_cols), *shown, None,
                       "paper", "T2FPV-ETH")
         table.notes += [f"{r.name}: {flag}" for flag in r.flags]
     for r in group.references:
@@ -312,28 +311,27 @@ def _cell_name(cell: tuple[str, str, bool]) -> str:
     return f"{DISPLAY[imp]}{' + CoFE' if cofe else ''} + {DISPLAY[pred]}"
 
 
-def table3(group: Group) -> Table | None:
-    """The paper's Table III layout for the group's complete 5-fold rows of Table III cells
-    (ours beside the paper's): one row per predictor, columns imputer x CoFE, cells
-    ``ours (paper)`` as ``minADE/minFDE``; None when the group has no such row."""
-    cells = {r.cell: r for r in group.rows if r.cell is not None}
+def table3(group: Group) -> tuple[Table, list[int]] | None:
+    """The paper's Table III layout (:func:`~t2fpv_bench.reports.table3.table3_layout`) of the
+    group's runs, with the indices of its paper rows; None for a group averaged over fewer than
+    the five folds (the paper's numbers stand only beside 5-fold averages) or without a run (an
+    external entry names no plugins, so it has no place in the layout)."""
+    if group.folds != FOLDS:
+        return None
+    cells = []
+    for r in group.rows:
+        e = r.entries[0]
+        if e.kind != "run" or e.plugins is None:
+            continue
+        opts = e.plugin_options or {}
+        corr = e.plugins.get("corrector")
+        cells.append(Cell(plugin_label(e.plugins["predictor"], opts.get("predictor")),
+                          plugin_label(e.plugins["imputer"], opts.get("imputer")),
+                          None if corr is None else plugin_label(corr, opts.get("corrector")),
+                          r.min_ade, r.min_fde, group.folds, r.cell))
     if not cells:
         return None
-    cols = ["predictor"] + [f"{DISPLAY[i]}{'+CoFE' if c else ''}" for i, c in TABLE3_COLUMNS]
-    table = Table(cols, title=f"Table III layout: ours (paper), minADE/minFDE; {group.title}")
-    for pred in ("vrnn", "avrnn", "sgnet"):
-        if not any(k[0] == pred for k in cells):
-            continue
-        row: list[Any] = [DISPLAY[pred]]
-        for imp, cofe in TABLE3_COLUMNS:
-            pade, pfde = PAPER_TABLE_III[(pred, imp, cofe)]
-            r = cells.get((pred, imp, cofe))
-            ours = f"{r.min_ade:.2f}/{r.min_fde:.2f}" if r else "-"
-            row.append(f"{ours} ({pade:.2f}/{pfde:.2f})")
-        table.add(*row)
-    if group.folds != FOLDS:
-        table.notes.append(f"ours: average over {', '.join(group.folds)} only")
-    return table
+    return table3_layout(cells, f"Table III layout: minADE/minFDE; {group.title}")
 
 
 def meta_link(value: str) -> str | None:
@@ -381,43 +379,67 @@ def profile_line(group: Group) -> str:
 
 
 def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
-    """A JSON-ready description of the leaderboard (groups, their wide tables, entries and
-    what they store)."""
-    return {
-        "generated_by": f"t2fpv-bench {__version__}",
-        "groups": [{"title": g.title, "dataset_hash": g.dataset_hash,
+    """A JSON-ready description of the leaderboard: per group what it is (dataset, builder,
+    staleness, profile and its definition, label, folds, what sets it apart), its ranked
+    ``rows`` (each with its ``seeds`` and ``entries`` as lists, per-fold and average numbers,
+    label and flags), apart from them the ``paper_rows`` (the paper's Table III number beside
+    the row of rank ``beside_rank``) and the unranked ``references``, and what the entries
+    store."""
+    def row(r: Row) -> dict[str, Any]:
+        return {"rank": r.rank or None, "entry": r.name, "kind": r.kind, "label": r.label,
+                "seeds": r.seeds, "entries": [e.path.name for e in r.entries],
+                "folds": {f: {"min_ade": a, "min_fde": d} for f, (a, d) in r.folds.items()},
+                "min_ade": r.min_ade, "min_fde": r.min_fde, "ade_std": r.ade_std,
+                "flags": list(r.flags)}
+
+    out = []
+    for g in groups:
+        paper = []
+        for r in g.rows:
+            if r.cell is not None:
+                pade, pfde = PAPER_TABLE_III[r.cell]
+                paper.append({"beside_rank": r.rank, "entry": f"{_cell_name(r.cell)} (paper, "
+                              "Table III)", "min_ade": pade, "min_fde": pfde,
+                              "folds": list(FOLDS)})
+        out.append({"title": g.title, "dataset_hash": g.dataset_hash,
                     "dataset_source": g.dataset_source, "builder_version": g.builder_version,
                     "stale": g.stale, "profile": g.profile,
                     "profile_definition": g.profile_definition, "label": g.label,
                     "folds": list(g.folds), "differs": g.differs,
-                    "table": ranking_table(g, wide=True).to_dict(),
-                    "entries": [[e.path.name for e in r.entries] for r in g.rows],
-                    "flags": [r.flags for r in g.rows],
-                    "stored": stored_table(g).to_dict()}
-                   for g in groups],
-    }
+                    "rows": [row(r) for r in g.rows], "paper_rows": paper,
+                    "references": [row(r) for r in g.references],
+                    "stored": stored_table(g).to_dict()})
+    return {"generated_by": f"t2fpv-bench {__version__}", "groups": out}
+
+
+def source_name(source: str | Path) -> str:
+    """How the pages name the entries directory: one spelling for ``submissions`` and
+    ``submissions/`` (or ``./submissions``)."""
+    return Path(os.path.normpath(source)).as_posix()
 
 
 def render_outputs(groups: list[Group], source: str) -> dict[str, str]:
     """The text of every file of :data:`OUTPUTS`."""
-    md = [f"# Leaderboard\n\nGenerated by t2fpv-bench {__version__} from `{source}`. "
+    source = source_name(source)
+    md = [f"# Leaderboard\n\nGenerated by t2fpv-bench {__version__} from {md_escape(source)}. "
           "Ranked by average minADE (K = 20, metres); entries are ranked only against entries "
           "on the same dataset, profile and folds.\n"]
     tex = [f"% Table III layout from the leaderboard (t2fpv-bench {__version__})"]
     for i, g in enumerate(groups):
-        md.append(f"## Group {i + 1}: {g.title}\n")
+        md.append(f"## Group {i + 1}: {md_escape(g.title)}\n")
         if g.stale:
-            md.append(f"Stale: {g.stale}.\n")
-        md.append(profile_line(g) + "\n")
+            md.append(md_escape(f"Stale: {g.stale}.") + "\n")
+        md.append(md_escape(profile_line(g)) + "\n")
         if g.differs:
-            md.append("Not ranked with group 1: " + "; ".join(g.differs) + ".\n")
+            md.append(md_escape("Not ranked with group 1: " + "; ".join(g.differs) + ".") + "\n")
         md.append(replace(ranking_table(g), title="").markdown() + "\n")
         md.append(stored_table(g).markdown() + "\n")
         t3 = table3(g)
         if t3 is not None:
-            tex += ["", t3.latex()]
+            md.append(t3[0].markdown() + "\n")
+            tex += ["", t3[0].latex()]
     if len(tex) == 1:
-        tex.append("% no complete 5-fold row of a Table III cell")
+        tex.append("% no run entry to lay out")
     html = render("leaderboard.html", groups=[_group_context(g, i) for i, g in
                                              enumerate(groups)],
                   source=source, version=__version__, outputs=OUTPUTS)
@@ -475,7 +497,8 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
                                ).context(),
             "paper_rows": sorted(paper_rows),
             "stored": stored, "stored_columns": list(st.columns), "stored_notes": st.notes,
-            "table3": HtmlTable(t3, id=f"table3-{i + 1}").context() if t3 else None}
+            "table3": HtmlTable(t3[0], id=f"table3-{i + 1}", paper_rows=t3[1]).context()
+            if t3 else None}
 
 
 def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "submissions/",
@@ -493,7 +516,7 @@ def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "subm
         raise OutputError(f"{source} holds no entry (*.json); refusing to replace the "
                           f"leaderboard in {out} with empty pages (pass --force to write them)")
     groups = build_groups(entries)
-    texts = render_outputs(groups, source)
+    texts = render_outputs(groups, source_name(source))
     parent = out.resolve().parent
     tmp = temp_sibling(parent / out.name, "tmp")
     old = temp_sibling(parent / out.name, "old")

@@ -90,7 +90,7 @@ def test_ranking_seeds_labels_and_paper_rows(subs: Path) -> None:
     assert cofe.min_ade == pytest.approx(sum(per_seed) / 2)
     table = lb.ranking_table(paper)
     assert [r[2] for r in table.rows] == ["run", "paper"]
-    assert table.rows[1][-5:-3] == [1.31, 1.84] and table.rows[1][3] == "paper's number"
+    assert table.rows[1][-5:-3] == ["1.31", "1.84"] and table.rows[1][3] == "paper's number"
     quick5 = by[("quick", FOLDS)]
     assert [r.label for r in quick5.rows] == ["quick profile"]
     assert [r[2] for r in lb.ranking_table(quick5).rows] == ["run", "paper"]  # beside it
@@ -277,8 +277,8 @@ def test_outputs_are_written_and_markup_is_escaped(subs: Path, tmp_path: Path) -
     assert "Content-Security-Policy" in html and "http://" not in html.replace(
         "http://www.w3.org", "")
     tex = (out / "table3.tex").read_text()
-    assert "\\begin{tabular}" in tex and "SGNet & - (1.00/1.28) & - (0.82/1.04) & 2." in tex
-    assert "VRNN &" in tex and "(1.31/1.84)" in tex
+    assert "\\begin{tabular}" in tex and "SGNet & ours & -- & -- & 2.300/2.300 & --" in tex
+    assert "VRNN & paper & 1.51/2.08 & 1.31/1.84 &" in tex and "*" not in tex  # 5-fold only
     csv = (out / "leaderboard.csv").read_text().splitlines()
     assert csv[0].startswith("group,rank,entry,kind,label,seeds,eth minADE")
     data = json.loads((out / "leaderboard.json").read_text())
