@@ -59,6 +59,15 @@ Options beyond the reference:
   valid points (the dataset's minimum) keeps its own pattern.  The reference trains on the real
   patterns only (its random-mask code is commented out).
 
+* ``coords``: the frame NAOMI reads positions in.  ``faithful`` (default, the reference):
+  absolute world coordinates.  ``relative``: every row's positions minus the mean of its valid
+  (observed) history points; ``last``: minus its last valid point.  The same per-row offset is
+  taken from the input and the ground truth in training and added back to the imputed points,
+  so the model never sees where in the world a scene lies (on the hotel fold 94 % of the test
+  points lie outside the training scenes' coordinate range).  A row without a valid point keeps
+  offset 0; ego rows are fully observed and pass through whatever the frame.  The offset is
+  computed from the training-time pattern (after ``extra_mask``), as at test time.
+
 Not reproduced: the reference builds a new Adam optimiser every epoch (its moments restart each
 epoch); the harness's training loop keeps one optimiser for the whole stage.
 """
@@ -81,6 +90,8 @@ LR_DROP_EPOCH = 25
 TEACHER_FORCING_OFF_EPOCH = 33
 #: Fewest valid points a detection row keeps under ``extra_mask`` (the dataset's minimum).
 MIN_VALID = 3
+#: The coordinate frames of the ``coords`` option (``faithful`` = the reference's world frame).
+COORDS = ("faithful", "relative", "last")
 
 
 class NAOMIImputer(nn.Module, Imputer):
@@ -97,8 +108,10 @@ class NAOMIImputer(nn.Module, Imputer):
     )
 
     def __init__(self, resolutions: int = 1, extra_mask: float = 0.0, hidden_size: int = 64,
-                 num_layers: int = 2, decoder_size: int = 64) -> None:
+                 num_layers: int = 2, decoder_size: int = 64, coords: str = "faithful") -> None:
         super().__init__()
+        if coords not in COORDS:
+            raise ValueError(f"NAOMI coords must be one of {', '.join(COORDS)}, got {coords!r}")
         if not 1 <= int(resolutions) <= 3:
             raise ValueError(f"NAOMI resolutions must be 1, 2 or 3 (steps up to 4 fit an "
                              f"{OBS_LEN}-step history), got {resolutions}")
@@ -112,6 +125,7 @@ class NAOMIImputer(nn.Module, Imputer):
         self.hidden_size = int(hidden_size)
         self.num_layers = int(num_layers)
         self.decoder_size = int(decoder_size)
+        self.coords = str(coords)
         hid = self.hidden_size
         self.gru = nn.GRU(2, hid, self.num_layers)
         self.back_gru = nn.GRU(3, hid, self.num_layers)
@@ -137,7 +151,9 @@ class NAOMIImputer(nn.Module, Imputer):
         valid = torch.as_tensor(batch.valid, device=obs.device).bool()
         with torch.no_grad():
             known = self._tensor(valid).bool()
-            out = self.decode(self._filled(self._tensor(obs), known), known)
+            pos = self._filled(self._tensor(obs), known)
+            origin = self.origin(pos, known)
+            out = self.decode(pos - origin, known) + origin
         return torch.where(valid[..., None], obs, out.to(device=obs.device, dtype=obs.dtype))
 
     def loss(self, batch: TrainingBatch) -> Tensor:
@@ -149,6 +165,8 @@ class NAOMIImputer(nn.Module, Imputer):
             valid = self.training_mask(valid, self._tensor(batch.is_ego).bool())
             obs = torch.where(valid[..., None], obs, torch.full_like(obs, float("nan")))
         pos = self._filled(obs, valid)
+        origin = self.origin(pos, valid)
+        pos, gt = pos - origin, gt - origin
         if not self.teacher_forcing:
             return _ade(self.decode(pos, valid), gt)
         preds = self.teacher_forced(gt, pos, valid)
@@ -212,6 +230,21 @@ class NAOMIImputer(nn.Module, Imputer):
                 if rnd < last:  # a coarse point changes the backward states left of it
                     back = self.backward_states(torch.stack(xs, 1), torch.stack(ks, 1))
         return torch.stack(xs, dim=1)
+
+    def origin(self, pos: Tensor, known: Tensor) -> Tensor:
+        """Per-row offset [A, 1, 2] subtracted from the positions under ``coords``: zero
+        (``faithful``), the mean of the known points (``relative``) or the last known point
+        (``last``) of ``pos`` [A, 8, 2]; zero for a row with no known point."""
+        known = known.bool()
+        if self.coords == "faithful":
+            return pos.new_zeros(pos.shape[0], 1, 2)
+        w = known.to(pos.dtype)[..., None]  # [A, 8, 1]
+        if self.coords == "last":
+            steps = torch.arange(pos.shape[1], device=pos.device)
+            last = torch.where(known, steps, -1).max(dim=1).values  # -1: no known point
+            w = (steps[None] == last[:, None]).to(pos.dtype)[..., None]
+        total = (pos * w).sum(dim=1, keepdim=True)
+        return total / w.sum(dim=1, keepdim=True).clamp(min=1.0)
 
     def training_mask(self, valid: Tensor, is_ego: Tensor) -> Tensor:
         """``valid`` [A, 8] with each valid non-ego point hidden with probability

@@ -55,7 +55,7 @@ def test_conforms_and_rejects_bad_options() -> None:
     assert load_plugin("imputer", "naomi") is NAOMIImputer  # defaults: test_builtins_conformance
     check_imputer(NAOMIImputer(resolutions=2, extra_mask=0.2))
     for bad in ({"resolutions": 0}, {"resolutions": 4}, {"extra_mask": 1.0},
-                {"extra_mask": -0.1}, {"hidden_size": 0}):
+                {"extra_mask": -0.1}, {"hidden_size": 0}, {"coords": "mean"}):
         with pytest.raises(ValueError, match="NAOMI"):
             NAOMIImputer(**bad)
 
@@ -265,6 +265,60 @@ def test_extra_mask() -> None:
     plain.teacher_forcing = False
     assert m.loss(batch).item() > plain.loss(batch).item()
     assert m.eval().loss(batch).item() == pytest.approx(plain.eval().loss(batch).item())
+
+
+def test_extra_mask_boundary_row_left_with_exactly_the_minimum(monkeypatch) -> None:
+    """A row left with exactly MIN_VALID = 3 valid points keeps the extra holes; one left with
+    2 keeps its own pattern; the ego is never masked (hand-made draws)."""
+    valid = torch.ones(4, 8, dtype=torch.bool)
+    valid[3, 5:] = False  # 5 valid points
+    is_ego = torch.tensor([False, False, True, False])
+    hide = torch.zeros(4, 8, dtype=torch.bool)
+    hide[0, :5] = True  # 8 - 5 = 3 left: exactly the minimum
+    hide[1, :6] = True  # 2 left: too few
+    hide[2, :6] = True  # the ego
+    hide[3, :2] = True  # 5 - 2 = 3 left
+    draws = torch.where(hide, 0.0, 0.99)
+    monkeypatch.setattr(torch, "rand", lambda *a, **k: draws.clone())
+    mask = _model(extra_mask=0.5).training_mask(valid, is_ego)
+    assert mask.sum(dim=1).tolist() == [3, 8, 8, 3]
+    assert torch.equal(mask[0], ~hide[0]) and torch.equal(mask[3], valid[3] & ~hide[3])
+
+
+# ---------------------------------------------------------------------------- coords
+
+
+def test_coords_origin_hand_computed() -> None:
+    pos = torch.arange(48, dtype=torch.float64).reshape(3, 8, 2)
+    known = torch.zeros(3, 8, dtype=torch.bool)
+    known[0, [1, 4]] = True  # mean of steps 1 and 4; last = step 4
+    known[1, 7] = True
+    rel = _model(coords="relative").origin(pos, known)
+    last = _model(coords="last").origin(pos, known)
+    assert rel.shape == (3, 1, 2)
+    assert rel[:, 0].tolist() == [[5.0, 6.0], [30.0, 31.0], [0.0, 0.0]]
+    assert last[:, 0].tolist() == [[8.0, 9.0], [30.0, 31.0], [0.0, 0.0]]
+    assert not _model().origin(pos, known).any()  # faithful: the world frame
+
+
+@pytest.mark.parametrize("coords", ["relative", "last"])
+def test_coords_make_imputation_and_loss_translation_invariant(coords: str) -> None:
+    shift = torch.tensor([250.0, -130.0], dtype=torch.float64)
+    batch = _batch(missing_rate=0.5, min_valid=3)
+    moved = TrainingBatch(batch.obs + shift, batch.valid, batch.heading, batch.is_ego,
+                          batch.scene_start, batch.gt_hist + shift, batch.gt_fut + shift)
+    m = _model(coords=coords).train()
+    a, b = m.impute(batch.inference()), m.impute(moved.inference())
+    assert torch.allclose(b - shift, a, atol=1e-9)
+    assert torch.equal(b[batch.valid], moved.obs[batch.valid])  # observed points kept
+    for tf in (True, False):
+        m.teacher_forcing = tf
+        assert m.loss(moved).item() == pytest.approx(m.loss(batch).item(), rel=1e-9)
+    assert _model(coords=coords).get_config()["coords"] == coords
+    # the faithful frame is where in the world the scene lies
+    f = _model()
+    assert not torch.allclose(f.impute(moved.inference()) - shift, f.impute(batch.inference()),
+                              atol=1e-3)
 
 
 # ---------------------------------------------------------------------------- training
