@@ -9,7 +9,7 @@ CoFE refines an imputed history [A, 8, 2].  It works on displacements ``d_0 = 0`
   hidden state gives the displacement of the step, fed back through ``MLP1`` (same weights) into a
   second ``GRU(96, 96, 2 layers)``;
 * output: ``x_0 + cumsum(d_hat)``.  Only missing (invalid) points take CoFE's value; observed
-  points keep theirs and the ego rows are returned unchanged.
+  points keep theirs and the ego rows are returned unchanged (``replace="missing"``).
 
 MLP blocks are ``Linear + LayerNorm + leaky ReLU`` (last layer linear), the reference's
 ``layer_norm: true`` configuration.  Loss: the sum over the 8 steps of the RMSE between the
@@ -18,6 +18,22 @@ decoded and the ground-truth displacements over all agents of the batch (ego inc
 ``mode="faithful"`` (default) reproduces the reference's "end-to-end" training, in which the
 corrected history handed on to the predictor is detached, so no predictor gradient reaches CoFE;
 ``mode="e2e"`` keeps the graph (true end-to-end training, as the paper's text describes).
+
+The paper's CoFE ablation (Table V, docs/reference.md) as two more options, both recorded in
+the plugin config:
+
+* ``stage``: ``joint`` (default, the reference) trains CoFE with the predictor on the summed
+  loss; ``separate`` trains it first, alone, on its own loss over the imputer's histories
+  (selected by validation history error), then freezes it while the predictor trains
+  (:func:`t2fpv_bench.runs.stages.train_corrector_alone`).  ``separate`` with ``mode="e2e"`` is
+  refused: no predictor gradient can reach a frozen corrector.
+* ``replace``: ``missing`` (default, the reference, the paper's "impute only") hands on CoFE's
+  points only where the history was missing; ``all`` hands on CoFE's value of every point of a
+  detection row, observed ones included (the ego rows stay as they are).
+
+Table V's rows: separately + every point = ``stage=separate,replace=all``; separately + only
+missing = ``stage=separate``; E2E + every point = ``mode=e2e,replace=all``; E2E + only missing
+= ``mode=e2e`` (the reference's own runs: the default).
 
 Trainable parameters: 277,538 (``layer_norm=True``), 276,706 without.  The reference also holds
 an unused ``LayerNorm`` after the last layer of each MLP (388 more parameters, never applied);
@@ -36,6 +52,10 @@ from t2fpv_bench.batch import OBS_LEN, SceneBatch, TrainingBatch
 from t2fpv_bench.nn import MLP
 
 MODES = ("faithful", "e2e")
+#: ``stage`` choices: trained with the predictor, or before it, alone, then frozen.
+STAGES = ("joint", "separate")
+#: ``replace`` choices: which points of a detection row take CoFE's value.
+REPLACE = ("missing", "all")
 
 
 class CoFE(nn.Module, Corrector):
@@ -47,11 +67,23 @@ class CoFE(nn.Module, Corrector):
     keeps_observed: ClassVar[bool] = True
     keeps_ego: ClassVar[bool] = True
 
-    def __init__(self, mode: str = "faithful", layer_norm: bool = True) -> None:
+    def __init__(self, mode: str = "faithful", layer_norm: bool = True, stage: str = "joint",
+                 replace: str = "missing") -> None:
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"CoFE mode must be one of {MODES}, got {mode!r}")
+        if stage not in STAGES:
+            raise ValueError(f"CoFE stage must be one of {STAGES}, got {stage!r}")
+        if replace not in REPLACE:
+            raise ValueError(f"CoFE replace must be one of {REPLACE}, got {replace!r}")
+        if stage == "separate" and mode == "e2e":
+            raise ValueError("CoFE stage='separate' contradicts mode='e2e' (a corrector "
+                             "trained separately is frozen: no predictor gradient reaches it)")
         self.mode = mode
+        self.stage = stage
+        self.replace = replace
+        #: observed points pass through unchanged only when CoFE replaces the missing ones
+        self.keeps_observed = replace == "missing"
         self.layer_norm = bool(layer_norm)
         hid = 96
         self.hidden_size = hid
@@ -62,6 +94,11 @@ class CoFE(nn.Module, Corrector):
         self.corr_dec_rnn = nn.GRU(hid, hid, num_layers=2)
 
     @property
+    def trains_separately(self) -> bool:
+        """True when CoFE trains before the predictor, alone, and is then frozen."""
+        return self.stage == "separate"
+
+    @property
     def detach_output(self) -> bool:
         """True when the corrected history handed to the predictor carries no gradient."""
         return self.mode == "faithful"
@@ -69,7 +106,8 @@ class CoFE(nn.Module, Corrector):
     # ------------------------------------------------------------------ plugin API
 
     def correct(self, batch: SceneBatch, history: Any) -> Tensor:
-        """Corrected history [A, 8, 2]: CoFE's points where missing, the input elsewhere."""
+        """Corrected history [A, 8, 2]: CoFE's points where missing (every detection point
+        with ``replace="all"``), the input elsewhere."""
         with torch.no_grad():
             hist = self._tensor(history)
             _, corrected = self.refine(hist)
@@ -108,7 +146,9 @@ class CoFE(nn.Module, Corrector):
         return disp, hist[:, :1] + torch.cumsum(disp, dim=1)
 
     def _merge(self, batch: SceneBatch, hist: Tensor, corrected: Tensor) -> Tensor:
-        keep = self._tensor(batch.valid).bool() | self._tensor(batch.is_ego).bool()[:, None]
+        keep = self._tensor(batch.is_ego).bool()[:, None].expand(hist.shape[:2])
+        if self.replace == "missing":
+            keep = keep | self._tensor(batch.valid).bool()
         return torch.where(keep[..., None], hist, corrected)
 
     def _tensor(self, x: Any) -> Tensor:

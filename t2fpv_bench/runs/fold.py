@@ -18,8 +18,10 @@ from t2fpv_bench.runs.record import FoldRecord
 from t2fpv_bench.runs.stages import (
     check_predictions,
     guarded,
+    train_corrector_alone,
     train_imputer,
     train_predictor,
+    trains_separately,
 )
 from t2fpv_bench.training.checkpoint import seed_everything
 from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
@@ -62,6 +64,13 @@ class FoldRunner:
         corrector = self._to_device(self.plugins.make("corrector"))
         predictor = self._to_device(self.plugins.make("predictor"))
 
+        corrector_stage = None
+        if trains_separately(corrector):  # trained first, alone, then frozen
+            corrector_stage = train_corrector_alone(
+                self.ds, fold, self.profile, self.seed, imputer, corrector,
+                self.run_dir / "checkpoints" / f"{fold}-corrector.pt", self.fingerprint,
+                self.progress, self.device, freeze=True)
+            seed_everything(self.seed)  # the predictor stage starts the same after a resume
         stage: dict[str, Any] = {"trained": False}
         if trainable(corrector) or trainable(predictor):
             result = train_predictor(
@@ -74,6 +83,8 @@ class FoldRunner:
             stage = {"trained": True, "best_epoch": result.best_epoch,
                      "best_val_min_ade": result.best_score, "epochs": result.epoch_log,
                      "train_time_s": result.train_time_s}
+        if corrector_stage is not None:
+            stage["corrector_stage"] = corrector_stage
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")
@@ -119,7 +130,8 @@ class FoldRunner:
             best_epoch=stage.get("best_epoch"),
             training=stage,
             imputer_stage=imputer_stage,
-            train_time_s=float(stage.get("train_time_s", 0.0)),
+            train_time_s=float(stage.get("train_time_s", 0.0))
+            + float((corrector_stage or {}).get("train_time_s", 0.0)),
             test_time_s=time.perf_counter() - t0,
             predictions=pred_rel.as_posix(),
             predictions_sha256=sha256_file(self.run_dir / pred_rel),

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module, to_numpy
@@ -23,10 +22,10 @@ from t2fpv_bench.metrics import fold_average, history_error
 from t2fpv_bench.raw import FOLDS, cache_root
 from t2fpv_bench.runs.config import RunError
 from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
-from t2fpv_bench.runs.stages import guarded, train_imputer, validation_batch
+from t2fpv_bench.runs.stages import guarded, train_corrector_alone, train_imputer
 from t2fpv_bench.tables import Table
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
-from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed, train_stage
+from t2fpv_bench.training.loop import PluginFailure, TrainingFailed
 from t2fpv_bench.training.profiles import Profile, get_profile
 
 #: The history-error columns, in table order.
@@ -68,7 +67,12 @@ def evaluate_imputation(
         corr = plugins.make("corrector")
         corr_stage = None
         if corr is not None and trainable(corr):
-            corr_stage = _train_corrector(ds, fold, prof, seed, imp, corr, progress)
+            checkpoint = (Path(cache_root()) / "impute-correctors"
+                          / f"{ds.content_hash[:16]}-{fold}.pt")
+            if checkpoint.exists():
+                checkpoint.unlink()  # a stand-alone corrector stage is cheap to redo
+            corr_stage = train_corrector_alone(ds, fold, prof, seed, imp, corr, checkpoint,
+                                               "impute", progress)
         imputed, final, n_det = _test_errors(ds, fold, imp, corr)
         per_fold[fold] = {
             "fold": fold, "num_det_rows": n_det, "imputed": imputed, "final": final,
@@ -115,44 +119,6 @@ def _stage_summary(stage: dict[str, Any] | None) -> dict[str, Any] | None:
         return None
     return {**{k: v for k, v in stage.items() if k != "epochs"},
             "val_curve": [e["val_score"] for e in stage.get("epochs", [])]}
-
-
-def _train_corrector(ds: Any, fold: str, profile: Profile, seed: int, imputer: Any,
-                     corrector: torch.nn.Module, progress: bool) -> dict[str, Any]:
-    """Train ``corrector`` on its own loss over the imputer's histories; select the epoch by
-    validation history error (all points)."""
-    from t2fpv_bench.batch import scene_rows
-    from t2fpv_bench.pipeline import impute_history
-
-    label = plugin_label(corrector)
-    settings = StageSettings.from_spec(type(corrector).training_spec, profile.epochs,
-                                       profile.max_train_batches)
-    tb = ds.split(fold, "train").training_batch()
-    base = torch.as_tensor(np.asarray(
-        guarded(lambda: impute_history(tb.inference(), imputer, postprocess=False),
-                plugin_label(imputer)), dtype=np.float32))
-    tb_t, start = tb.to_torch(), np.asarray(tb.scene_start)
-    val = validation_batch(ds, fold, profile, seed)
-
-    def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
-        hist = base[torch.as_tensor(scene_rows(start, scenes)[0])]
-        out = guarded(lambda: corrector.loss(tb_t.select_scenes(scenes), hist), label)
-        return {label: out[0]}
-
-    def validate() -> float:
-        hist = guarded(lambda: impute_history(val.inference(), imputer, corrector), label)
-        return float(history_error(to_numpy(hist), val.gt_hist, val.valid)["all"])
-
-    checkpoint = Path(cache_root()) / "impute-correctors" / f"{ds.content_hash[:16]}-{fold}.pt"
-    if checkpoint.exists():
-        checkpoint.unlink()  # a stand-alone corrector stage is cheap to redo; never stale
-    result = train_stage({label: corrector}, tb.num_scenes, step, validate, settings, seed,
-                         checkpoint, "impute", f"fold {fold} corrector", progress)
-    corrector.load_state_dict(result.best_state[label])
-    corrector.eval()
-    return {"best_epoch": result.best_epoch, "best_val_history_error": result.best_score,
-            "epochs": result.epoch_log, "train_time_s": result.train_time_s,
-            "settings": settings.to_dict()}
 
 
 def imputation_table(result: dict[str, Any]) -> Table:

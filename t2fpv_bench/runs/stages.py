@@ -7,6 +7,12 @@
 2. The corrector and the predictor train together on the summed loss (the predictor's
    :class:`~t2fpv_bench.api.TrainingSpec`, or the corrector's when the predictor is fixed),
    scoring validation minADE (K = 20) after every epoch and keeping the best epoch.
+
+   A corrector that asks to be trained separately (``trains_separately`` True, CoFE's
+   ``stage="separate"``, the paper's Table V) trains first instead, on its own loss alone over
+   the imputer's histories, selected by validation history error
+   (:func:`train_corrector_alone`); it is then frozen (no parameter requires grad) and the
+   predictor trains after it as after a fixed corrector.
 """
 
 from __future__ import annotations
@@ -125,6 +131,54 @@ def train_predictor(ds: Any, fold: str, profile: Profile, seed: int, settings: S
 
     return train_stage(modules, tb.num_scenes, step, validate, settings, seed, checkpoint,
                        fingerprint, f"fold {fold}", progress)
+
+
+def trains_separately(corrector: Any) -> bool:
+    """True when ``corrector`` is trainable and asks to train before the predictor, alone."""
+    return trainable(corrector) and bool(getattr(corrector, "trains_separately", False))
+
+
+def train_corrector_alone(ds: Any, fold: str, profile: Profile, seed: int, imputer: Any,
+                          corrector: torch.nn.Module, checkpoint: Path, fingerprint: str,
+                          progress: bool, device: str = "cpu",
+                          freeze: bool = False) -> dict[str, Any]:
+    """Train ``corrector`` on its own loss over the imputer's histories of the fold's train
+    split (the corrector's spec, ``profile.epochs``), select the epoch by validation history
+    error (all points), load the best weights and, with ``freeze``, make none of its
+    parameters require grad; return the stage summary.  Resumes from ``checkpoint``."""
+    from t2fpv_bench import metrics
+    from t2fpv_bench.pipeline import impute_history
+
+    label = plugin_label(corrector)
+    settings = StageSettings.from_spec(type(corrector).training_spec, profile.epochs,
+                                       profile.max_train_batches)
+    tb = ds.split(fold, "train").training_batch()
+    base = torch.as_tensor(np.asarray(
+        guarded(lambda: impute_history(tb.inference(), imputer, postprocess=False),
+                plugin_label(imputer)), dtype=np.float32), device=device)
+    tb_t, start = tb.to_torch(device=device), np.asarray(tb.scene_start)
+    val = validation_batch(ds, fold, profile, seed)
+
+    def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
+        hist = base[torch.as_tensor(scene_rows(start, scenes)[0], device=device)]
+        out = guarded(lambda: corrector.loss(tb_t.select_scenes(scenes), hist), label)
+        if not (isinstance(out, tuple) and len(out) == 2):
+            raise PluginFailure(label, "loss() must return (loss, corrected_history)")
+        return {label: out[0]}
+
+    def validate() -> float:
+        hist = guarded(lambda: impute_history(val.inference(), imputer, corrector), label)
+        return float(metrics.history_error(to_numpy(hist), val.gt_hist, val.valid)["all"])
+
+    result = train_stage({label: corrector}, tb.num_scenes, step, validate, settings, seed,
+                         checkpoint, fingerprint, f"fold {fold} corrector", progress)
+    corrector.load_state_dict(result.best_state[label])
+    corrector.eval()
+    if freeze:
+        corrector.requires_grad_(False)
+    return {"best_epoch": result.best_epoch, "best_val_history_error": result.best_score,
+            "epochs": result.epoch_log, "train_time_s": result.train_time_s,
+            "settings": settings.to_dict()}
 
 
 class DatasetMismatch(BenchError):
