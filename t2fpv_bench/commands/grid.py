@@ -7,7 +7,12 @@ import json
 import sys
 from pathlib import Path
 
-from t2fpv_bench.commands import add_folds_argument, add_output_arguments
+from t2fpv_bench.commands import (
+    add_folds_argument,
+    add_output_arguments,
+    add_plugin_option_arguments,
+    plugin_options,
+)
 from t2fpv_bench.training.profiles import PROFILES
 
 
@@ -51,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="runs without CoFE (off), with it (on) or both (default both)")
     p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
                    help="CoFE training mode (default: CoFE's own, faithful)")
+    add_plugin_option_arguments(p, ("corrector",))  # CoFE's options, e.g. stage=separate
     p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
                    help="training budget (default paper = reference hyperparameters)")
     p.add_argument("--seeds", type=_seeds, default=[1], metavar="N,N",
@@ -60,8 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="local: a process pool on this machine (default); ray: a Ray cluster")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (default: start a local Ray instance)")
-    p.add_argument("--jobs", type=int, default=None,
-                   help="tasks at once (default: CPUs / --threads; with Ray the cluster's)")
+    p.add_argument("--workers", "--jobs", dest="jobs", type=int, default=None,
+                   help="tasks at once (default: CPUs / --threads; with Ray the cluster's); "
+                   "each task uses --threads torch threads")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads per task (default 1; recorded, numbers depend on it)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
@@ -90,7 +97,9 @@ def handle(args: argparse.Namespace) -> int:
     if args.threads < 1:
         raise RunError("--threads must be at least 1")
     spec = GridSpec(imputers=args.imputers, predictors=args.predictors, cofe=args.cofe,
-                    cofe_mode=args.cofe_mode, profile=args.profile, seeds=args.seeds,
+                    cofe_mode=args.cofe_mode,
+                    cofe_options=plugin_options(args, ("corrector",))["corrector"],
+                    profile=args.profile, seeds=args.seeds,
                     folds=args.folds or FOLDS, dataset=args.dataset, raw=args.raw,
                     out=args.out, threads=args.threads, device=args.device)
     summary = run_grid_spec(spec, executor=args.executor, jobs=args.jobs, address=args.address,

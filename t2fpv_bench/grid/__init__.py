@@ -21,7 +21,21 @@ from typing import Any, TextIO
 
 from t2fpv_bench.grid.plan import GridError, GridSpec, check_names, plan_grid
 
-__all__ = ["GridError", "GridSpec", "run_grid_spec"]
+__all__ = ["GridError", "GridSpec", "plan_line", "run_grid_spec"]
+
+
+def plan_line(plan: Any, content_hash: str, slots: int) -> str:
+    """The line printed before a grid starts: its size and the task count the status line
+    counts down (imputer stages + fold tasks + one record per cell)."""
+    from t2fpv_bench.tables import plural
+
+    spec = plan.spec
+    return (f"grid: {plural(len(plan.cells), 'cell')} x {plural(len(spec.folds), 'fold')} on "
+            f"dataset {content_hash[:12]}: {plural(plan.num_tasks, 'task')} to run "
+            f"({plural(len(plan.imputer_tasks), 'imputer stage')}, "
+            f"{plural(len(plan.fold_tasks), 'fold task')}, {plural(len(plan.cells), 'record')}"
+            f"), {plural(len(plan.skipped), 'fold')} already finished; "
+            f"{plural(slots, 'task')} at a time")
 
 
 def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = None,
@@ -40,15 +54,12 @@ def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = No
     ds = open_dataset(spec.dataset, spec.raw, workers=jobs or 1, progress=progress)
     cache = str(cache_root().resolve())
     plan = plan_grid(spec, ds.root.resolve(), trains, cache)
-    total = len(plan.imputer_tasks) + len(plan.fold_tasks) + len(plan.cells)
     stream = stream if stream is not None else sys.stderr
-    if progress:
-        print(f"grid: {len(plan.cells)} cells x {len(spec.folds)} folds on dataset "
-              f"{ds.content_hash[:12]}: {len(plan.fold_tasks)} fold tasks to run, "
-              f"{len(plan.skipped)} finished, {len(plan.imputer_tasks)} imputer stages",
-              file=stream)
     pool = make_executor(executor, jobs, spec.threads, spec.device, address, gpus_per_task)
-    display = GridProgress([c.name for c in plan.cells], total, stream, progress)
+    if progress:
+        print(plan_line(plan, ds.content_hash, pool.slots), file=stream)
+    display = GridProgress([c.name for c in plan.cells], plan.num_tasks, stream, progress,
+                           records=len(plan.cells))
     outcome = run_grid(plan, pool, display, cache)
     pool.close()
     return summarize(plan, outcome)

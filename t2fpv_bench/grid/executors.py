@@ -22,7 +22,7 @@ EXECUTORS = ("local", "ray")
 
 
 class ExecutorError(BenchError):
-    """An executor cannot start (Ray missing, cluster unreachable, bad --jobs)."""
+    """An executor cannot start (Ray missing, cluster unreachable, bad --workers)."""
 
 
 def _ignore_sigint() -> None:
@@ -36,7 +36,7 @@ class LocalExecutor:
 
     def __init__(self, jobs: int) -> None:
         if jobs < 1:
-            raise ExecutorError(f"--jobs {jobs}: expected at least 1")
+            raise ExecutorError(f"--workers {jobs}: expected at least 1")
         self.slots = jobs
         self._pool = self._new_pool()
 

@@ -13,9 +13,10 @@ the grid's output directory, named as ``t2fpv-bench run`` names it.  The tasks:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.jsonio import read_json
@@ -36,12 +37,14 @@ class GridError(BenchError):
 @dataclass(frozen=True)
 class GridSpec:
     """Everything that defines a grid.  ``cofe`` is ``off``, ``on`` or ``both``; ``cofe_mode``
-    is CoFE's ``mode`` option (None: its default)."""
+    is CoFE's ``mode`` option (None: its default); ``cofe_options`` are CoFE's other
+    constructor options (``stage``, ``replace``, ...), given to every CoFE cell."""
 
     imputers: Sequence[str]
     predictors: Sequence[str]
     cofe: str = "both"
     cofe_mode: str | None = None
+    cofe_options: Mapping[str, Any] = field(default_factory=dict)
     profile: str = "paper"
     seeds: Sequence[int] = (1,)
     folds: Sequence[str] = FOLDS
@@ -59,6 +62,13 @@ class GridSpec:
             object.__setattr__(self, name, values)
         if self.cofe not in COFE_SETTINGS:
             raise GridError(f"--cofe {self.cofe!r}: expected one of {', '.join(COFE_SETTINGS)}")
+        mode = self.cofe_options.get("mode", self.cofe_mode)
+        if self.cofe_mode is not None and mode != self.cofe_mode:
+            raise GridError(f"--cofe-mode {self.cofe_mode} contradicts the CoFE option mode="
+                            f"{mode}")
+        if self.cofe_options and self.cofe == "off":
+            raise GridError("CoFE options given with --cofe off")
+        object.__setattr__(self, "cofe_options", dict(self.cofe_options))
         bad = [f for f in self.folds if f not in FOLDS]
         if bad:
             raise GridError(f"unknown fold {', '.join(bad)}: expected some of {', '.join(FOLDS)}")
@@ -131,6 +141,11 @@ class Plan:
     #: fold task key -> the key of the imputer task it waits for
     needs: dict[tuple, tuple] = field(default_factory=dict)
 
+    @property
+    def num_tasks(self) -> int:
+        """Every task the grid runs: imputer stages, fold tasks and one record per cell."""
+        return len(self.imputer_tasks) + len(self.fold_tasks) + len(self.cells)
+
     def finalize_task(self, cell: Cell, cache: str) -> Task:
         """The task that writes ``cell``'s record over all the grid's folds."""
         return Task("finalize", cell.config, None, cell.name, cache)
@@ -145,13 +160,17 @@ def check_names(spec: GridSpec) -> dict[str, bool]:
         plugins = PluginSet.from_names({"imputer": imputer}, {})
         trains[imputer] = trainable(plugins.make("imputer"))
     for predictor in spec.predictors:
-        PluginSet.from_names({"predictor": predictor, "corrector": corrector},
-                             {"corrector": _cofe_options(spec) if corrector else {}})
+        plugins = PluginSet.from_names({"predictor": predictor, "corrector": corrector},
+                                       {"corrector": _cofe_options(spec) if corrector else {}})
+    if corrector:
+        plugins.make("corrector")  # its option values are checked before any work too
     return trains
 
 
-def _cofe_options(spec: GridSpec) -> dict[str, str]:
-    return {} if spec.cofe_mode is None else {"mode": spec.cofe_mode}
+def _cofe_options(spec: GridSpec) -> dict[str, Any]:
+    """The constructor options of every CoFE cell of ``spec``."""
+    mode = {} if spec.cofe_mode is None else {"mode": spec.cofe_mode}
+    return {**spec.cofe_options, **mode}
 
 
 def cell_config(spec: GridSpec, imputer: str, predictor: str, cofe: bool, seed: int,

@@ -61,12 +61,20 @@ def _loop(plan: Plan, executor: Any, progress: GridProgress, cache: str) -> Grid
             out.failed_cells.add(task.cell)
             progress.cell_failed(task.cell)
 
+    def drop_record(cell: str | None) -> None:
+        """A cell with no fold left to run but a failure gets no record task."""
+        if cell is not None and not pending_folds[cell] and cell in out.failed_cells:
+            progress.dropped(record=True)
+
     while queue or running:
         for task in [t for t in queue if stage_ok.get(plan.needs.get(t.key)) is False]:
             queue.remove(task)  # its imputer failed: it cannot run
             need = plan.needs[task.key]
             fail(task, f"not run: {need[1]} fold {need[2]} failed")
             progress.note(f"grid: FAILED {task.label()}: {out.failures[-1][1]}")
+            progress.dropped()
+            pending_folds[task.cell] -= 1
+            drop_record(task.cell)
         for task in list(queue):
             if len(running) >= executor.slots:
                 break
@@ -78,17 +86,24 @@ def _loop(plan: Plan, executor: Any, progress: GridProgress, cache: str) -> Grid
             running[executor.submit(task)] = task
             if task.cell is not None:
                 in_cell[task.cell] += 1
-            progress.started(task.cell)
+            progress.started(task.cell, task.label())
         if not running:
             break
-        done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+        done, _ = wait(list(running), timeout=progress.heartbeat, return_when=FIRST_COMPLETED)
+        if not done:
+            progress.tick()
+            continue
         for future in done:
             task = running.pop(future)
             result = _result(future, task)
             out.results[task.key] = result
             if task.cell is not None:
                 in_cell[task.cell] -= 1
-            progress.finished_task(task.cell, task.label(), result.error, result.seconds)
+            if task.kind == "finalize" and result.ok:
+                out.done_cells.add(str(task.cell))
+                progress.cell_done(str(task.cell))  # before its line, which counts it
+            progress.finished_task(task.cell, task.label(), result.error, result.seconds,
+                                   record=task.kind == "finalize")
             if not result.ok:
                 fail(task, str(result.error))
             if task.kind == "imputer":
@@ -97,9 +112,8 @@ def _loop(plan: Plan, executor: Any, progress: GridProgress, cache: str) -> Grid
                 pending_folds[task.cell] -= 1
                 if not pending_folds[task.cell] and task.cell not in out.failed_cells:
                     queue.insert(0, plan.finalize_task(cells[task.cell], cache))
-            elif result.ok:
-                out.done_cells.add(str(task.cell))
-                progress.cell_done(str(task.cell))
+                drop_record(task.cell)
+    progress.finish()
     return out
 
 

@@ -28,7 +28,7 @@ CELLS = ["linear-none-tiny-smoke-seed1", "linear-cofe-tiny-smoke-seed1",
 def _grid(ds: Path, out: Path, *extra: str) -> list[str]:
     return ["grid", "--imputers", "linear,naomi", "--predictors", TINY, "--cofe", "both",
             "--profile", "smoke", "--folds", "eth", "--dataset", str(ds), "--out", str(out),
-            "--jobs", "2", "--no-progress", *extra]
+            "--workers", "2", "--no-progress", *extra]
 
 
 def _fold_tests(out: Path) -> dict[str, dict]:
@@ -107,7 +107,7 @@ def test_failing_cell_is_reported_and_the_others_finish(tiny_ds, tmp_path, capsy
     rc = cli.main(["grid", "--imputers", "linear", "--predictors",
                    f"{TINY},tests.support:RaisingPredictor", "--cofe", "off", "--profile",
                    "smoke", "--folds", "eth", "--dataset", str(tiny_ds), "--out",
-                   str(tmp_path / "g"), "--jobs", "2", "--no-progress", "--format", "md"])
+                   str(tmp_path / "g"), "--workers", "2", "--no-progress", "--format", "md"])
     cap = capsys.readouterr()
     assert rc == 1
     failed = [ln for ln in cap.err.splitlines() if ln.startswith("t2fpv-bench: failed:")]
@@ -136,7 +136,7 @@ def test_ctrl_c_stops_the_pool_promptly(tiny_ds, tmp_path):
         [sys.executable, "-m", "t2fpv_bench", "grid", "--imputers", "linear", "--predictors",
          "tests.support:SlowPredictor", "--cofe", "off", "--seeds", "1,2", "--profile",
          "smoke", "--folds", "eth", "--dataset", str(tiny_ds), "--out", str(tmp_path / "g"),
-         "--jobs", "2", "--no-progress"], env=env, stderr=subprocess.PIPE, text=True,
+         "--workers", "2", "--no-progress"], env=env, stderr=subprocess.PIPE, text=True,
         preexec_fn=support.default_sigint)
     deadline = time.monotonic() + 120
     while not (calls.exists() and calls.read_text()) and time.monotonic() < deadline:

@@ -9,7 +9,7 @@ import pytest
 
 from t2fpv_bench.errors import PluginError
 from t2fpv_bench.grid.plan import GridError, GridSpec, check_names, fold_finished, plan_grid
-from t2fpv_bench.runs import RunConfig, default_run_dir, run
+from t2fpv_bench.runs import RunConfig, RunError, default_run_dir, run
 
 TINY = "tests.support:TinyPredictor"
 
@@ -77,7 +77,47 @@ def test_trainable_imputers_are_found():
 
 @pytest.mark.parametrize(("kw", "needle"), [
     ({"cofe": "maybe"}, "--cofe"), ({"folds": ["mars"]}, "unknown fold mars"),
-    ({"seeds": []}, "at least one of --seeds")])
+    ({"seeds": []}, "at least one of --seeds"),
+    ({"cofe_mode": "e2e", "cofe_options": {"mode": "faithful"}}, "contradicts"),
+    ({"cofe": "off", "cofe_options": {"replace": "all"}}, "--cofe off")])
 def test_spec_errors(kw, needle):
     with pytest.raises(GridError, match=needle):
         GridSpec(**{"imputers": ["linear"], "predictors": ["vrnn"], **kw})
+
+
+def _finished_by_hand(run_dir: Path, run_fp: str, fold_fp: str) -> None:
+    from t2fpv_bench.jsonio import write_json_atomic
+    from t2fpv_bench.raw import sha256_file
+
+    (run_dir / "predictions").mkdir(parents=True)
+    (run_dir / "folds").mkdir()
+    pred = run_dir / "predictions" / "eth.npz"
+    pred.write_bytes(b"predictions")
+    write_json_atomic({"fingerprint": run_fp}, run_dir / "run.json")
+    write_json_atomic({"fingerprint": fold_fp, "predictions": "predictions/eth.npz",
+                       "predictions_sha256": sha256_file(pred)}, run_dir / "folds" / "eth.json")
+
+
+def test_finished_fold_of_another_fingerprint_is_not_finished(tmp_path):
+    _finished_by_hand(tmp_path / "same", "f" * 64, "f" * 64)
+    assert fold_finished(tmp_path / "same", "eth")
+    _finished_by_hand(tmp_path / "other", "f" * 64, "e" * 64)  # run.json changed since
+    assert not fold_finished(tmp_path / "other", "eth")
+
+
+def test_cofe_options_reach_every_cofe_cell(tmp_path):
+    spec = _spec(tmp_path / "g", imputers=["linear"], seeds=[1], cofe_mode="e2e",
+                 cofe_options={"replace": "all"})
+    plan = plan_grid(spec, tmp_path / "ds", {"linear": False}, "cache")
+    by_cofe = {c.cofe: c for c in plan.cells}
+    assert by_cofe[True].config.corrector_options == {"replace": "all", "mode": "e2e"}
+    assert by_cofe[False].config.corrector_options == {} and by_cofe[False].config.corrector is None
+    alone = RunConfig(imputer="linear", predictor=TINY, corrector="cofe", profile="smoke",
+                      corrector_options={"mode": "e2e", "replace": "all"})
+    assert by_cofe[True].name == default_run_dir(alone).name != "linear-cofe-tiny-smoke-seed1"
+    for task in plan.fold_tasks:
+        assert task.config.corrector_options == (
+            {"replace": "all", "mode": "e2e"} if task.config.corrector else {})
+    check_names(spec)
+    with pytest.raises(RunError, match="stage"):  # a bad value fails before any work
+        check_names(_spec(tmp_path, cofe_options={"stage": "apart"}))

@@ -138,3 +138,64 @@ def test_interrupt_cancels_the_executor(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         _run(plan, Interrupted(slots=1))
     assert Interrupted.cancelled is True
+
+
+class Gate(io.StringIO):
+    """A stream that opens ``event`` once a heartbeat line was written."""
+
+    def __init__(self, event: threading.Event) -> None:
+        super().__init__()
+        self.event = event
+
+    def write(self, text: str) -> int:
+        if "| running" in text:
+            self.event.set()
+        return super().write(text)
+
+
+def test_progress_counts_agree_with_the_plan_and_a_long_task_gets_heartbeats(tmp_path):
+    from t2fpv_bench.grid import plan_line
+
+    plan = _plan(tmp_path, imputers=["linear"], cofe="both", folds=["eth"])
+    assert plan.num_tasks == 4  # 2 fold tasks + 2 records
+    line = plan_line(plan, "0123456789abcdef", 2)
+    assert "4 tasks to run (0 imputer stages, 2 fold tasks, 2 records)" in line
+    assert "0 folds already finished" in line and "2 tasks at a time" in line
+    beat = threading.Event()
+    stream = Gate(beat)
+
+    class Slow(FakeExecutor):
+        def submit(self, task):
+            if task.kind == "fold" and "cofe" in task.cell:  # ends after a heartbeat line
+                return self.pool.submit(lambda: (beat.wait(30), TaskResult(task.key, None,
+                                                                           1.0))[1])
+            return super().submit(task)
+
+    progress = GridProgress([c.name for c in plan.cells], plan.num_tasks, stream,
+                            records=len(plan.cells), heartbeat=0.02)
+    out = run_grid(plan, Slow(slots=2), progress, "cache")
+    assert beat.is_set() and not out.failures
+    lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("grid: cells")]
+    assert all("/4 |" in ln for ln in lines)  # the plan's count throughout
+    for ln in lines:  # a cell counts as done on the line of its record
+        if "finished" in ln and "(record)" in ln:
+            done = int(ln.split("cells ")[1].split(" done")[0])
+            assert done >= 1
+    assert lines[-1].split(" | ")[1] == "tasks 4/4" and "done in" in lines[-1]
+    assert "ETA" not in lines[-1]
+
+
+def test_dropped_tasks_leave_the_total(tmp_path):
+    plan = _plan(tmp_path, cofe="off", folds=["eth"])  # linear and naomi, one fold
+
+    def fail(task):
+        return "naomi exploded" if task.kind == "imputer" else None
+
+    stream = io.StringIO()
+    progress = GridProgress([c.name for c in plan.cells], plan.num_tasks, stream,
+                            records=len(plan.cells))
+    assert plan.num_tasks == 1 + 2 + 2
+    out = run_grid(plan, FakeExecutor(slots=2, fail=fail), progress, "cache")
+    assert out.done_cells == {"linear-none-tiny-smoke-seed1"}
+    last = [ln for ln in stream.getvalue().splitlines() if ln.startswith("grid: cells")][-1]
+    assert "tasks 3/3" in last and "done in" in last  # naomi's fold and record will not run
