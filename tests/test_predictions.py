@@ -10,6 +10,7 @@ import pytest
 
 from t2fpv_bench.errors import SubmissionError
 from t2fpv_bench.predictions import (
+    _pack,
     match_agents,
     read_predictions,
     row_folds,
@@ -106,6 +107,37 @@ def test_match_errors() -> None:
     # duplicated id
     dup = {k: np.concatenate([v, v[3:4]]) for k, v in split.items()}
     _expect(dup, split, r"1 agent id appears more than once")
+
+
+def test_duplicated_agent_id_in_the_split_is_refused() -> None:
+    split = _keys(12)
+    dup_split = {k: np.concatenate([v, v[4:5]]) for k, v in split.items()}  # row 4 twice
+    w, e, a = (int(split[n][4]) for n in ("window_start", "ego_id", "agent_id"))
+    _expect(split, dup_split, r"^dataset split has 1 duplicated agent id, e\.g\. \(raw_file='"
+            + f".*', window_start={w}, ego_id={e}, agent_id={a}\\)$")
+
+
+def test_large_ids_match_one_agent_across_two_windows() -> None:
+    """Ids too large to pack into one sort key take the lexsort path, which must still tell
+    the windows of one agent apart (same file, ego and agent id, two window starts)."""
+    big = 2**40
+    split = {
+        "raw_file": np.array(["univ/test/students001.txt"] * 6),
+        "window_start": np.array([0, 10, 0, 10, 20, 0], dtype=np.int64),
+        "ego_id": np.array([2**30, 2**30, 7, 7, 7, 2**30], dtype=np.int64),
+        "agent_id": np.array([big, big, 3, 3, 3, 0], dtype=np.int64),
+    }
+    cols = np.stack([np.zeros(6, np.int64), split["window_start"], split["ego_id"],
+                     split["agent_id"]], axis=1)
+    assert _pack(cols) is None  # the fallback path
+    perm = np.array([1, 4, 3, 0, 2, 5])  # later windows of each agent first
+    pred_keys = {k: v[perm] for k, v in split.items()}
+    np.testing.assert_array_equal(match_agents(pred_keys, split), perm)
+    small = {**split, "ego_id": split["ego_id"] % 11, "agent_id": split["agent_id"] % 13}
+    assert _pack(np.stack([cols[:, 0], small["window_start"], small["ego_id"],
+                           small["agent_id"]], axis=1)) is not None
+    np.testing.assert_array_equal(match_agents({k: v[perm] for k, v in small.items()}, small),
+                                  perm)  # the packed path agrees
 
 
 def _write_raw_npz(path: Path, **arrays: np.ndarray) -> Path:
