@@ -138,6 +138,10 @@ def test_large_ids_match_one_agent_across_two_windows() -> None:
                            small["agent_id"]], axis=1)) is not None
     np.testing.assert_array_equal(match_agents({k: v[perm] for k, v in small.items()}, small),
                                   perm)  # the packed path agrees
+    # one agent alone in two windows: its rows are neighbours after the sort
+    alone = {k: v[:2] for k, v in split.items()}
+    np.testing.assert_array_equal(match_agents({k: v[::-1] for k, v in alone.items()}, alone),
+                                  [1, 0])
 
 
 def _write_raw_npz(path: Path, **arrays: np.ndarray) -> Path:
