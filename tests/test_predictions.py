@@ -138,8 +138,11 @@ def test_large_ids_match_one_agent_across_two_windows() -> None:
                            small["agent_id"]], axis=1)) is not None
     np.testing.assert_array_equal(match_agents({k: v[perm] for k, v in small.items()}, small),
                                   perm)  # the packed path agrees
-    # one agent alone in two windows: its rows are neighbours after the sort
-    alone = {k: v[:2] for k, v in split.items()}
+    # one agent alone in two windows far apart: its rows are neighbours after the sort
+    alone = {**{k: v[:2] for k, v in split.items()},
+             "window_start": np.array([0, 2**62], dtype=np.int64)}
+    assert _pack(np.stack([np.zeros(2, np.int64), *(alone[n] for n in (
+        "window_start", "ego_id", "agent_id"))], axis=1)) is None
     np.testing.assert_array_equal(match_agents({k: v[::-1] for k, v in alone.items()}, alone),
                                   [1, 0])
 
