@@ -31,9 +31,10 @@ the plugin config:
   points only where the history was missing; ``all`` hands on CoFE's value of every point of a
   detection row, observed ones included (the ego rows stay as they are).
 
-Table V's rows: separately + every point = ``stage=separate,replace=all``; separately + only
-missing = ``stage=separate``; E2E + every point = ``mode=e2e,replace=all``; E2E + only missing
-= ``mode=e2e`` (the reference's own runs: the default).
+Table V's rows: separately + every point = ``stage=separate, replace=all``; separately + only
+missing = ``stage=separate``; E2E + every point = ``replace=all``; E2E + only missing = the
+defaults ("E2E" = ``stage=joint``, in the reference's detached ``mode="faithful"`` or, with
+predictor gradients into CoFE, ``mode="e2e"``).
 
 Trainable parameters: 277,538 (``layer_norm=True``), 276,706 without.  The reference also holds
 an unused ``LayerNorm`` after the last layer of each MLP (388 more parameters, never applied);
