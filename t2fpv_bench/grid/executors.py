@@ -10,6 +10,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
@@ -25,23 +26,40 @@ class ExecutorError(BenchError):
     """An executor cannot start (Ray missing, cluster unreachable, bad --workers)."""
 
 
-def _ignore_sigint() -> None:
-    """Pool workers leave Ctrl-C to the parent, which stops them (so none starts a new task)."""
+#: Environment variables that size the thread pools of OpenMP, MKL and OpenBLAS (numpy, torch).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def _init_worker(threads: int) -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them (so none starts a new task),
+    and use ``threads`` torch threads (a task's run sets them again)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(threads)
 
 
 class LocalExecutor:
     """A pool of ``jobs`` worker processes (spawned: no fork of a process holding torch
-    threads) on this machine."""
+    threads) on this machine, each with ``threads`` threads: the pool's processes inherit
+    ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` = ``threads`` (set
+    in this process's environment, before any worker starts), so ``jobs`` workers use
+    ``jobs * threads`` cores."""
 
-    def __init__(self, jobs: int) -> None:
+    def __init__(self, jobs: int, threads: int = 1) -> None:
         if jobs < 1:
             raise ExecutorError(f"--workers {jobs}: expected at least 1")
+        if threads < 1:
+            raise ExecutorError(f"--threads {threads}: expected at least 1")
         self.slots = jobs
+        self.threads = int(threads)
+        for name in THREAD_VARIABLES:
+            os.environ[name] = str(self.threads)
         self._pool = self._new_pool()
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self.slots, initializer=_ignore_sigint,
+        return ProcessPoolExecutor(max_workers=self.slots, initializer=_init_worker,
+                                   initargs=(self.threads,),
                                    mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, task: Task) -> Future:
@@ -125,7 +143,7 @@ def make_executor(name: str, jobs: int | None, threads: int, device: str,
             raise ExecutorError("--address needs --executor ray")
         if jobs is None:
             jobs = max(1, (os.cpu_count() or 1) // max(1, threads))
-        return LocalExecutor(jobs)
+        return LocalExecutor(jobs, threads)
     if name == "ray":
         gpus = gpus_per_task if gpus_per_task is not None else (1.0 if device == "cuda" else 0.0)
         return RayExecutor(address, jobs, threads, gpus)

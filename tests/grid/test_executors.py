@@ -1,0 +1,48 @@
+"""The local pool: ``--workers`` tasks in flight at once, in processes that use ``--threads``
+threads (torch's and the BLAS libraries' pools)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from t2fpv_bench.grid.executors import THREAD_VARIABLES, ExecutorError, LocalExecutor
+
+
+def _meet(folder: str) -> tuple[int, dict[str, str], int | None]:
+    """In a worker: check in, wait until the other task has checked in too (both in flight
+    at once), report the threads (torch's when this process has imported it)."""
+    import sys
+    import time
+
+    open(os.path.join(folder, str(os.getpid())), "w").close()
+    for _ in range(12000):  # a minute at most; the test fails if the other never comes
+        if len(os.listdir(folder)) >= 2:
+            break
+        time.sleep(0.005)
+    torch = sys.modules.get("torch")
+    return (os.getpid(), {v: os.environ.get(v, "") for v in THREAD_VARIABLES},
+            None if torch is None else torch.get_num_threads())
+
+
+def test_two_workers_run_two_tasks_at_once_with_one_thread_each(monkeypatch, tmp_path):
+    for name in THREAD_VARIABLES:
+        monkeypatch.setenv(name, "7")  # the pool overrides whatever the caller had
+    pool = LocalExecutor(2, threads=1)
+    try:
+        futures = [pool._pool.submit(_meet, str(tmp_path)) for _ in range(2)]
+        results = [f.result(timeout=180) for f in futures]
+    finally:
+        pool.close()
+    assert results[0][0] != results[1][0]  # two processes, each saw the other check in
+    assert len(os.listdir(tmp_path)) == 2
+    for _, env, torch_threads in results:
+        assert env == dict.fromkeys(THREAD_VARIABLES, "1") and torch_threads in (None, 1)
+
+
+def test_bad_sizes_are_refused():
+    with pytest.raises(ExecutorError, match="--workers 0: expected at least 1"):
+        LocalExecutor(0)
+    with pytest.raises(ExecutorError, match="--threads 0"):
+        LocalExecutor(1, threads=0)
