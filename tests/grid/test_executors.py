@@ -46,3 +46,13 @@ def test_bad_sizes_are_refused():
         LocalExecutor(0)
     with pytest.raises(ExecutorError, match="--threads 0"):
         LocalExecutor(1, threads=0)
+
+
+def test_make_executor_sizes_the_local_pool():
+    from t2fpv_bench.grid.executors import make_executor
+
+    pool = make_executor("local", 2, 1, "cpu")  # no worker starts before the first task
+    try:
+        assert (pool.slots, pool.threads) == (2, 1)
+    finally:
+        pool.close()
