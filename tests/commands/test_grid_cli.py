@@ -151,3 +151,22 @@ def test_ctrl_c_stops_the_pool_promptly(tiny_ds, tmp_path):
     time.sleep(2)  # the workers are gone: no more training steps
     assert len(calls.read_text().splitlines()) == n
     assert not list((tmp_path / "g").glob("*/folds/eth.json"))
+
+
+def test_cofe_mode_options_and_workers_reach_the_grid(tmp_path, monkeypatch, capsys):
+    import t2fpv_bench.grid as grid
+
+    seen = {}
+
+    def fake(spec, **kw):
+        seen["spec"], seen["kw"] = spec, kw
+        return {"failures": [], "cells": []}
+
+    monkeypatch.setattr(grid, "run_grid_spec", fake)
+    rc = cli.main(["grid", "--imputers", "linear", "--predictors", "sgnet", "--cofe", "on",
+                   "--cofe-mode", "e2e", "--corrector-opt", "replace=all", "--workers", "2",
+                   "--out", str(tmp_path / "g"), "--json"])
+    assert rc == 0 and json.loads(capsys.readouterr().out) == {"failures": [], "cells": []}
+    spec = seen["spec"]
+    assert spec.cofe_mode == "e2e" and spec.cofe_options == {"replace": "all"}
+    assert seen["kw"]["jobs"] == 2 and seen["kw"]["executor"] == "local"
