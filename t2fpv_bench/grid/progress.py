@@ -86,6 +86,12 @@ class GridProgress:
         """A task of ``cell`` failed or could not run."""
         self._failed_cells.add(cell)
 
+    @property
+    def wait_s(self) -> float:
+        """How long the scheduler waits for a task before calling :meth:`tick`: a couple of
+        seconds on a terminal (its elapsed time moves), else ``heartbeat``."""
+        return min(2.0, self.heartbeat) if self._tty and self.enabled else self.heartbeat
+
     def tick(self) -> None:
         """Time passed with no event: refresh the terminal line, or print a status line off a
         terminal when ``heartbeat`` seconds passed since the last one."""

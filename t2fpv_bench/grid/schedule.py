@@ -89,7 +89,7 @@ def _loop(plan: Plan, executor: Any, progress: GridProgress, cache: str) -> Grid
             progress.started(task.cell, task.label())
         if not running:
             break
-        done, _ = wait(list(running), timeout=progress.heartbeat, return_when=FIRST_COMPLETED)
+        done, _ = wait(list(running), timeout=progress.wait_s, return_when=FIRST_COMPLETED)
         if not done:
             progress.tick()
             continue

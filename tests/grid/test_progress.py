@@ -86,3 +86,18 @@ def test_disabled_prints_nothing():
 
 def test_format_seconds():
     assert [format_duration(s) for s in (40, 750, 3900)] == ["40s", "12m30s", "1h05m"]
+
+
+def test_a_terminal_line_moves_every_couple_of_seconds():
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    clock, out = Clock(), Tty()
+    p = GridProgress(["a"], tasks=2, stream=out, clock=clock, records=1)
+    assert p.wait_s == 2.0 and GridProgress(["a"], 2, io.StringIO()).wait_s == 60.0
+    p.started("a", "a fold eth")
+    clock.t += 2
+    p.tick()
+    assert out.getvalue().split("\r")[-1].startswith("grid: cells 0 done, 1 running")
+    assert "2s elapsed" in out.getvalue().split("\r")[-1]
