@@ -60,6 +60,9 @@ def test_eta_and_done_when_every_task_finished_or_dropped():
     p.finished_task("b", "b (record)", None, 0.1, record=True)
     last = out.getvalue().splitlines()[-1]
     assert "tasks 2/2" in last and "done in 10s" in last and "ETA" not in last
+    # a resumed grid with every fold finished has only records left: nothing to estimate
+    resumed = GridProgress(["a"], tasks=1, stream=io.StringIO(), clock=clock, records=1)
+    assert resumed.eta() == 0.0 and "ETA 0s" in resumed.status()
 
 
 def test_tick_prints_a_heartbeat_off_a_terminal():
