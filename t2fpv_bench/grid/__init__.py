@@ -44,7 +44,7 @@ def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = No
     """Plan and run the grid ``spec``; return its summary (see
     :func:`~t2fpv_bench.grid.summary.summarize`: ``failures`` lists the failed tasks)."""
     from t2fpv_bench.dataset.cache import open_dataset
-    from t2fpv_bench.grid.executors import make_executor
+    from t2fpv_bench.grid.executors import check_workers, make_executor
     from t2fpv_bench.grid.progress import GridProgress
     from t2fpv_bench.grid.schedule import run_grid
     from t2fpv_bench.grid.summary import summarize

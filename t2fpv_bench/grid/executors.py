@@ -30,6 +30,12 @@ class ExecutorError(BenchError):
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
+def check_workers(jobs: int | None) -> None:
+    """Refuse a task count below 1 (None: the executor's default)."""
+    if jobs is not None and jobs < 1:
+        raise ExecutorError(f"--workers {jobs}: expected at least 1")
+
+
 def _init_worker(threads: int) -> None:
     """Pool workers leave Ctrl-C to the parent, which stops them (so none starts a new task),
     and use ``threads`` torch threads (a task's run sets them again)."""
@@ -47,8 +53,7 @@ class LocalExecutor:
     ``jobs * threads`` cores."""
 
     def __init__(self, jobs: int, threads: int = 1) -> None:
-        if jobs < 1:
-            raise ExecutorError(f"--workers {jobs}: expected at least 1")
+        check_workers(jobs)
         if threads < 1:
             raise ExecutorError(f"--threads {threads}: expected at least 1")
         self.slots = jobs

@@ -56,3 +56,17 @@ def test_make_executor_sizes_the_local_pool():
         assert (pool.slots, pool.threads) == (2, 1)
     finally:
         pool.close()
+
+
+def test_bad_worker_count_fails_before_the_dataset_is_opened(tmp_path, monkeypatch):
+    import t2fpv_bench.dataset.cache as cache
+    from t2fpv_bench.grid import GridSpec, run_grid_spec
+
+    def never(*a, **k):
+        raise AssertionError("the dataset was opened")
+
+    monkeypatch.setattr(cache, "open_dataset", never)
+    spec = GridSpec(imputers=["linear"], predictors=["sgnet"], out=tmp_path / "g")
+    with pytest.raises(ExecutorError, match="--workers 0: expected at least 1"):
+        run_grid_spec(spec, jobs=0, progress=False)
+    assert not (tmp_path / "g").exists()
