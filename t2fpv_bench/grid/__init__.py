@@ -50,6 +50,7 @@ def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = No
     from t2fpv_bench.grid.summary import summarize
     from t2fpv_bench.raw import cache_root
 
+    check_workers(jobs)  # before the dataset is opened (or built)
     trains = check_names(spec)  # a bad name fails here, before any work
     ds = open_dataset(spec.dataset, spec.raw, workers=jobs or 1, progress=progress)
     cache = str(cache_root().resolve())
