@@ -11,9 +11,10 @@ from dataclasses import asdict, dataclass
 from pathlib import PurePath
 
 #: Seconds per step of a standard ETH/UCY split file (frame ids step by 10 at 25 fps).
-STEP_SECONDS = 0.4
+from t2fpv_bench.constants import STEP_SECONDS as STEP_SECONDS  # re-exported
+
 #: Seconds per step of the resampled ``eth`` scene content (docs/reference.md, "Data").
-ETH_STEP_SECONDS = 0.4 * 5.0 / 3.0
+ETH_STEP_SECONDS = STEP_SECONDS * 5.0 / 3.0
 #: Sources of the tracker's Kalman noise (see ``PerceptionParams.kalman_noise``).
 KALMAN_NOISE = ("train", "fixed")
 
@@ -33,7 +34,8 @@ class PerceptionParams:
 
     Calibration.  Camera values are the paper's (section IV-A), body values plain human sizes.
     The detector and tracker values are one global set for all folds; how they were chosen
-    and every measured figure, with the command that produced it, is in ``docs/perception.md``.
+    and every measured figure, with the command that produced it, is in
+    ``docs/perception-history.md`` (the current figures: ``docs/perception.md``).
 
     Camera (paper section IV-A: 18 mm lens on a 36x24 mm sensor, 640x480, zero lens shift,
     mounted 1.6 m above the pedestrian's base, looking along the direction of travel):
