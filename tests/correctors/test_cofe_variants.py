@@ -95,6 +95,11 @@ def test_run_records_the_separate_corrector_stage(tiny_ds: Path, tmp_path: Path)
     assert set(fold["training"]["epochs"][0]["train_losses"]) == {"predictor 'tiny'"}
     assert fold["train_time_s"] >= corr["train_time_s"] > 0
     assert PluginSet.load(cfg).options["corrector"] == options
+    # the weights file holds the frozen corrector too, as tested
+    from t2fpv_bench.weights import read_weights
+
+    weights = read_weights(tmp_path / "r" / fold["training"]["weights_file"])
+    assert set(weights.plugins) == {"corrector", "predictor"}
     # replace=all: the observed detection points the predictor got are CoFE's, the ego's not
     test = Dataset.open(tiny_ds).split("eth", "test").arrays
     with np.load(tmp_path / "r" / "histories" / "eth.npz") as npz:
