@@ -148,6 +148,14 @@ class SplitData:
         arrays["scene_start"] = start
         return SplitData(self.fold, self.split, arrays)
 
+    def scored(self, scored_subset: dict[str, Any] | None) -> SplitData:
+        """The rows a run scored: the whole split, or the seeded scene subset a fold record's
+        ``scored_subset`` describes (see :func:`seeded_scenes`)."""
+        if not scored_subset:
+            return self
+        return self.subset(seeded_scenes(self.num_scenes, int(scored_subset["scenes"]),
+                                         int(scored_subset["seed"])))
+
     def agent_keys(self) -> dict[str, np.ndarray]:
         """Return the stable key of every agent: raw_file (<U), window_start, ego_id, agent_id."""
         a = self.arrays
@@ -239,3 +247,13 @@ def _check_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     start = arrays["scene_start"]
     if start.size == 0 or start[0] != 0 or start[-1] != n or (np.diff(start) < 1).any():
         raise DatasetError(f"{path}: scene_start is not increasing row offsets from 0 to {n}")
+
+
+def seeded_scenes(num_scenes: int, cap: int | None, seed: int) -> np.ndarray | None:
+    """A fixed seeded subset of ``cap`` scene numbers (sorted) of a split of ``num_scenes``,
+    or None for all (``cap`` None or not smaller): the validation subset of model selection and
+    the test subset a ``smoke`` run scores."""
+    if cap is None or cap >= num_scenes:
+        return None
+    rng = np.random.default_rng([int(seed), 7])
+    return np.sort(rng.choice(num_scenes, size=cap, replace=False))

@@ -94,6 +94,10 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
     panels, notes = [], []
     for m in [m for m in methods if fold in m.common_folds][:MAX_PANELS]:
         run = min(m.runs, key=lambda r: r.seed)
+        if run.folds[fold].get("scored_subset"):
+            notes.append(f"{m.label}: scored a subset of the {fold} test scenes (smoke); no "
+                         "scene panel.")
+            continue
         pred, rows = load_predictions(run.dir, run.folds[fold], split)
         inv = np.empty_like(rows)
         inv[rows] = np.arange(len(rows))

@@ -188,10 +188,9 @@ def history_table(methods: list[Method], agents: AgentCache | None = None) -> Ta
             return None
         per_fold: list[list[float | None]] = []
         for f in m.common_folds:
-            split = agents.dataset.split(f, "test")
-            a = split.arrays
             seeds = []
             for r in m.runs:
+                a = agents.dataset.split(f, "test").scored(r.folds[f].get("scored_subset")).arrays
                 hist = agents.histories(r, f)
                 if hist is None:
                     return None
@@ -253,14 +252,15 @@ class AgentCache:
     def get(self, run: Run, fold: str) -> AgentErrors:
         key = (str(run.dir), fold)
         if key not in self._cache:
-            split = self.dataset.split(fold, "test")
+            split = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset"))
             self._cache[key] = fold_errors(run.dir, run.folds[fold], split)
         return self._cache[key]
 
     def histories(self, run: Run, fold: str) -> dict[str, np.ndarray] | None:
         """The run's recorded histories of ``fold`` (:func:`~t2fpv_bench.reports.agents.
         read_histories`), or None."""
-        return read_histories(run, fold, self.dataset.split(fold, "test").num_agents)
+        split = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset"))
+        return read_histories(run, fold, split.num_agents)
 
 
 def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | None]:

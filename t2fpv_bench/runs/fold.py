@@ -11,6 +11,7 @@ import numpy as np
 from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module, to_numpy
 from t2fpv_bench.constants import OBS_LEN, K
+from t2fpv_bench.dataset import seeded_scenes
 from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.raw import cache_root, sha256_file
 from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
@@ -22,7 +23,6 @@ from t2fpv_bench.runs.stages import (
     train_imputer,
     train_predictor,
     trains_separately,
-    val_subset,
 )
 from t2fpv_bench.training.checkpoint import seed_everything
 from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
@@ -108,11 +108,11 @@ class FoldRunner:
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")
-        scored = val_subset(test.num_scenes, self.profile.max_test_scenes, self.seed)
         subset = None
-        if scored is not None:  # the profile's fixed seeded subset (smoke); never ranked
+        if seeded_scenes(test.num_scenes, self.profile.max_test_scenes, self.seed) is not None:
+            # the profile's fixed seeded subset (smoke); never ranked
             full = test
-            test = full.subset(scored)
+            test = full.scored({"scenes": self.profile.max_test_scenes, "seed": self.seed})
             subset = {"scenes": test.num_scenes, "agents": test.num_agents,
                       "of_scenes": full.num_scenes, "of_agents": full.num_agents,
                       "seed": self.seed}

@@ -31,6 +31,7 @@ from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import to_numpy
 from t2fpv_bench.batch import TrainingBatch, scene_rows
 from t2fpv_bench.constants import K
+from t2fpv_bench.dataset import seeded_scenes
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.jsonio import content_sha256
 from t2fpv_bench.runs.plugins import describe, trainable
@@ -67,18 +68,10 @@ def check_predictions(pred: Any, num_agents: int, predictor: Any) -> np.ndarray:
     return pred.astype(np.float32, copy=False)
 
 
-def val_subset(num_scenes: int, cap: int | None, seed: int) -> np.ndarray | None:
-    """A fixed seeded subset of scene numbers (sorted), or None for all."""
-    if cap is None or cap >= num_scenes:
-        return None
-    rng = np.random.default_rng([int(seed), 7])
-    return np.sort(rng.choice(num_scenes, size=cap, replace=False))
-
-
 def validation_batch(ds: Any, fold: str, profile: Profile, seed: int) -> TrainingBatch:
     """The fold's model-selection scenes (the profile's fixed seeded subset of val)."""
     val = ds.split(fold, "val")
-    return val.training_batch(val_subset(val.num_scenes, profile.max_val_scenes, seed))
+    return val.training_batch(seeded_scenes(val.num_scenes, profile.max_val_scenes, seed))
 
 
 def train_predictor(ds: Any, fold: str, profile: Profile, seed: int, settings: StageSettings,

@@ -9,10 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from t2fpv_bench.dataset import Dataset
+from t2fpv_bench.dataset import Dataset, seeded_scenes
 from t2fpv_bench.predictions import read_predictions
 from t2fpv_bench.runs import RunConfig, run
-from t2fpv_bench.runs.stages import val_subset
 from t2fpv_bench.training.profiles import PROFILES
 
 SUP = "tests.support"
@@ -34,7 +33,7 @@ def test_a_capped_profile_scores_and_records_a_seeded_scene_subset(tiny_ds: Path
                         seed=4))
     test = Dataset.open(tiny_ds).split("eth", "test")
     assert test.num_scenes > 3
-    chosen = test.subset(val_subset(test.num_scenes, 3, 4))
+    chosen = test.subset(seeded_scenes(test.num_scenes, 3, 4))
     fold = rec["folds"]["eth"]
     assert fold["scored_subset"] == {"scenes": 3, "agents": chosen.num_agents,
                                      "of_scenes": test.num_scenes,
