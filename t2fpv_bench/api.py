@@ -44,7 +44,11 @@ KINDS = ("imputer", "corrector", "predictor")
 
 
 #: Optimisers the harness's training loop can build for :class:`TrainingSpec`.
-OPTIMIZERS = ("AdamW", "Adam")
+OPTIMIZERS = ("AdamW", "Adam", "SGD")
+#: Validation scores a :class:`TrainingSpec` can select its best epoch by (lower is better):
+#: the validation minADE (K = 20, the inference pipeline) or the validation loss (the summed
+#: ``loss()`` of the trained plugins on the validation scenes, in eval mode, without gradients).
+SELECTIONS = ("val_min_ade", "val_loss")
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,9 @@ class TrainingSpec:
     on, the learning rate is ``lr * factor`` (the last step reached wins; ``()`` is a constant
     rate); ``grad_clip`` the gradient-norm clip (None: no clipping); ``select_from`` the first
     epoch whose validation score may be selected as the best (e.g. once teacher forcing is off).
+    ``momentum`` is SGD's momentum (must stay 0 for the Adam family); ``batch_scenes`` the
+    training batch size in whole scenes; ``selection`` the validation score the best epoch is
+    chosen by, one of :data:`SELECTIONS`.
 
     Epoch numbers refer to the reference budget of ``epochs`` epochs.  A profile that trains for
     fewer epochs scales them with :meth:`scale_epoch`, so a shortened run keeps the shape of the
@@ -69,6 +76,9 @@ class TrainingSpec:
     grad_clip: float | None = 10.0
     lr_schedule: tuple[tuple[int, float], ...] = ()
     select_from: int = 1
+    momentum: float = 0.0
+    batch_scenes: int = 32
+    selection: str = "val_min_ade"
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:
@@ -87,6 +97,14 @@ class TrainingSpec:
         object.__setattr__(self, "lr_schedule", steps)
         if int(self.select_from) < 1:
             raise ValueError(f"TrainingSpec.select_from is {self.select_from}: expected >= 1")
+        if not 0 <= self.momentum < 1 or (self.momentum and self.optimizer != "SGD"):
+            raise ValueError(f"TrainingSpec.momentum is {self.momentum}: expected 0 <= momentum "
+                             "< 1, and 0 unless the optimizer is SGD")
+        if int(self.batch_scenes) < 1:
+            raise ValueError(f"TrainingSpec.batch_scenes is {self.batch_scenes}: expected >= 1")
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"TrainingSpec.selection is {self.selection!r}: expected one of "
+                             f"{', '.join(SELECTIONS)}")
 
     def scale_epoch(self, epoch: int, epochs: int) -> int:
         """Reference epoch ``epoch`` (1-based) mapped onto a budget of ``epochs`` epochs."""

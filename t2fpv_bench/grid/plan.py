@@ -22,6 +22,7 @@ from t2fpv_bench.jsonio import read_json
 from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs import RunConfig, default_run_dir
 from t2fpv_bench.runs.plugins import PluginSet, trainable
+from t2fpv_bench.training.profiles import get_profile
 
 #: ``--cofe`` choices and the corrector settings each stands for.
 COFE_SETTINGS = {"off": (False,), "on": (True,), "both": (False, True)}
@@ -62,6 +63,7 @@ class GridSpec:
         bad = [f for f in self.folds if f not in FOLDS]
         if bad:
             raise GridError(f"unknown fold {', '.join(bad)}: expected some of {', '.join(FOLDS)}")
+        get_profile(self.profile)  # an unknown name fails here, before any planning
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,7 @@ def _run_imputer(task: Task) -> dict[str, float]:
     from t2fpv_bench.runs.plugins import PluginSet, trainable
     from t2fpv_bench.runs.stages import train_imputer
     from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
-    from t2fpv_bench.training.profiles import get_profile
+    from t2fpv_bench.training.profiles import resolve_profile
 
     config = task.config
     configure_torch(config.threads)
@@ -76,8 +76,7 @@ def _run_imputer(task: Task) -> dict[str, float]:
         imputer.to(config.device)
     if not trainable(imputer):  # nothing to train (the plan only makes tasks for trainers)
         return {}
-    profile = config.profile if not isinstance(config.profile, str) else get_profile(
-        config.profile)
+    profile = resolve_profile(config.profile)
     stage = train_imputer(ds, task.fold, profile, config.seed, imputer, cache_root(), False,
                           config.device)
     return {"best_val_history_error": float(stage["best_val_history_error"])}

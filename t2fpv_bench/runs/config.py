@@ -10,7 +10,7 @@ from typing import Any
 
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
-from t2fpv_bench.training.profiles import Profile
+from t2fpv_bench.training.profiles import Profile, resolve_profile
 
 #: Devices a run can train and test on.
 DEVICES = ("cpu", "cuda")
@@ -32,7 +32,7 @@ class RunConfig:
     imputer_options: Mapping[str, Any] = field(default_factory=dict)
     corrector_options: Mapping[str, Any] = field(default_factory=dict)
     predictor_options: Mapping[str, Any] = field(default_factory=dict)
-    profile: str | Profile = "paper"
+    profile: str | Profile = "paper"  # a name of PROFILES or a Profile
     folds: Sequence[str] = FOLDS
     seed: int = 1
     dataset: Path | None = None
@@ -53,6 +53,7 @@ class RunConfig:
                            f"{', '.join(DEVICES)}")
         if int(self.threads) < 1 or int(self.workers) < 1:
             raise RunError("threads and workers must be at least 1")
+        resolve_profile(self.profile)  # an unknown name fails here, before any work
 
     def options(self, kind: str) -> dict[str, Any]:
         """The constructor options of the ``kind`` plugin (a copy)."""

@@ -49,6 +49,26 @@ def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
     return _time(step, STEPS)
 
 
+def fold_seconds(sizes: dict[str, int], max_val_scenes: int | None,
+                 settings: StageSettings | None, step_s: float,
+                 imputer_settings: StageSettings | None, imputer_step_s: float,
+                 infer_s: float) -> float:
+    """Estimated seconds of one fold: every epoch of each trained stage (its train batches,
+    capped by ``max_train_batches``, at ``step_s`` a step, then the validation scenes, capped
+    by ``max_val_scenes``, at ``infer_s`` a scene), then the complete test split.  ``sizes``:
+    scenes per split; a stage whose settings are None does not train."""
+    val_scenes = min(sizes["val"], max_val_scenes or sizes["val"])
+    seconds = sizes["test"] * infer_s
+    for s, per_step in ((settings, step_s), (imputer_settings, imputer_step_s)):
+        if s is None:
+            continue
+        batches = math.ceil(sizes["train"] / s.batch_scenes)
+        if s.max_train_batches is not None:
+            batches = min(batches, s.max_train_batches)
+        seconds += s.epochs * (batches * per_step + val_scenes * infer_s)
+    return seconds
+
+
 def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
                  settings: StageSettings, imputer_settings: StageSettings | None,
                  device: str = "cpu") -> dict[str, Any]:
@@ -64,7 +84,7 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         np.random.set_state(np_state)
         train = ds.split(folds[0], "train")
         tb = train.training_batch()
-        scenes = np.arange(min(32, tb.num_scenes))
+        scenes = np.arange(min(settings.batch_scenes, tb.num_scenes))
         batch = tb.to_torch().select_scenes(scenes)
         imp_step = 0.0
         if trainable(imputer):
@@ -93,23 +113,13 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
                       1) / max(chunk.num_scenes, 1)
 
-    total = 0.0
     per_fold = {}
     for fold in folds:
-        n_train = ds.split(fold, "train").num_scenes
-        n_val = ds.split(fold, "val").num_scenes
-        n_test = ds.split(fold, "test").num_scenes
-        val_scenes = min(n_val, profile.max_val_scenes or n_val)
-        batches = math.ceil(n_train / settings.batch_scenes)
-        if settings.max_train_batches is not None:
-            batches = min(batches, settings.max_train_batches)
-        seconds = n_test * infer
-        if stage:
-            seconds += settings.epochs * (batches * step + val_scenes * infer)
-        if imputer_settings is not None and imp_step:
-            seconds += imputer_settings.epochs * (batches * imp_step + val_scenes * infer)
-        per_fold[fold] = seconds
-        total += seconds
+        sizes = {split: ds.split(fold, split).num_scenes for split in ("train", "val", "test")}
+        per_fold[fold] = fold_seconds(sizes, profile.max_val_scenes, settings if stage else None,
+                                      step, imputer_settings if imp_step else None, imp_step,
+                                      infer)
+    total = sum(per_fold.values())
     return {"estimated_s": total, "per_fold_s": per_fold, "train_step_s": step,
             "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in

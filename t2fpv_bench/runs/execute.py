@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module_class
 from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.constants import K
@@ -21,12 +22,12 @@ from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs.config import RunConfig, RunError
 from t2fpv_bench.runs.fold import FoldRunner
 from t2fpv_bench.runs.lock import run_lock
-from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_spec
+from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_owner
 from t2fpv_bench.runs.record import SCHEMA_VERSION, FoldRecord, RunRecord, write_record
 from t2fpv_bench.tables import plural
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
 from t2fpv_bench.training.loop import StageSettings, TrainingFailed
-from t2fpv_bench.training.profiles import Profile, get_profile
+from t2fpv_bench.training.profiles import Profile, deviation, resolve_profile
 from t2fpv_bench.training.provenance import code_version, environment
 
 
@@ -49,8 +50,7 @@ def default_run_dir(config: RunConfig) -> Path:
 
 
 def _profile(config: RunConfig) -> Profile:
-    return config.profile if isinstance(config.profile, Profile) else get_profile(
-        config.profile)
+    return resolve_profile(config.profile)
 
 
 def _name(plugins: PluginSet, profile: Profile, seed: int) -> str:
@@ -92,18 +92,23 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
 
     seed_everything(config.seed)
     probe = {kind: plugins.make(kind) for kind in ("imputer", "corrector", "predictor")}
-    spec = stage_spec(probe["corrector"], probe["predictor"])
-    settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches,
-                                       lr=config.lr)
+    owner = stage_owner(probe["corrector"], probe["predictor"])
+    spec = type(owner).training_spec
+    settings = profile.stage_settings(spec, owner.name, "predictor", lr=config.lr)
+    imp_settings = _imputer_settings(plugins, profile)
+    deviations = {"predictor": deviation(StageSettings.from_spec(spec), settings)}
+    if imp_settings is not None:
+        imp_spec = plugins.classes["imputer"].training_spec
+        deviations["imputer"] = deviation(StageSettings.from_spec(imp_spec), imp_settings)
     identity = {
         "schema_version": SCHEMA_VERSION,
         "plugins": {kind: describe(type(obj)) if obj is not None else None
                     for kind, obj in probe.items()},
         "plugin_config": {kind: obj.get_config() if obj is not None else None
                           for kind, obj in probe.items()},
-        "profile": profile.to_dict(),
-        "training": {**settings.to_dict(), "k": K, "selection": "best validation min_ade",
-                     "val_scenes": profile.max_val_scenes},
+        "profile": {**profile.to_dict(), "deviation": deviations},
+        "training": {**settings.to_dict(), "k": K, "val_scenes": profile.max_val_scenes,
+                     "declared": spec.to_dict(), "declared_by": plugin_label(owner)},
         "seed": int(config.seed),
         "device": config.device,
         "dataset": {"content_hash": ds.content_hash, "source": ds.source},
@@ -143,7 +148,7 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
     path = run_dir / "result.json"
     todo = [f for f in folds if f not in results]
     if todo and (config.progress or profile.name == "paper"):
-        record.estimate = _estimate(plugins, ds, profile, todo, settings, config)
+        record.estimate = _estimate(plugins, ds, profile, todo, settings, imp_settings, config)
     try:
         for fold in folds:
             if fold in results:
@@ -170,17 +175,21 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
     return record.to_dict()
 
 
+def _imputer_settings(plugins: PluginSet, profile: Profile) -> StageSettings | None:
+    """The imputer stage's settings under ``profile`` (None: the imputer does not train)."""
+    imp = plugins.classes["imputer"]
+    if imp is None or not is_torch_module_class(imp):
+        return None
+    return profile.stage_settings(imp.training_spec, imp.name, "imputer")
+
+
 def _estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
-              settings: StageSettings, config: RunConfig) -> dict[str, Any]:
+              settings: StageSettings, imp_settings: StageSettings | None,
+              config: RunConfig) -> dict[str, Any]:
     """The run's estimated time, printed (with a hint when it is long) when progress is on."""
     from t2fpv_bench.runs.estimate import estimate_run
     from t2fpv_bench.tables import format_duration
 
-    imp = plugins.classes["imputer"]
-    imp_settings = None
-    if imp is not None and is_torch_module_class(imp):
-        imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
-                                               profile.max_train_batches)
     est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, config.device)
     if config.progress:
         device = f"{config.device}, {config.threads} thread{'s' if config.threads > 1 else ''}"

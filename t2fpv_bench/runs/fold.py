@@ -71,9 +71,11 @@ class FoldRunner:
             for module in (corrector, predictor):
                 if trainable(module):
                     module.load_state_dict(result.best_state[plugin_label(module)])
+            by_ade = self.settings.selection == "val_min_ade"
             stage = {"trained": True, "best_epoch": result.best_epoch,
-                     "best_val_min_ade": result.best_score, "epochs": result.epoch_log,
-                     "train_time_s": result.train_time_s}
+                     "selection": self.settings.selection, "best_val_score": result.best_score,
+                     "best_val_min_ade": result.best_score if by_ade else None,
+                     "epochs": result.epoch_log, "train_time_s": result.train_time_s}
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")

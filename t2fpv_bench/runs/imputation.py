@@ -26,8 +26,8 @@ from t2fpv_bench.runs.plugins import PluginSet, describe, trainable
 from t2fpv_bench.runs.stages import guarded, train_imputer, validation_batch
 from t2fpv_bench.tables import Table
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
-from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed, train_stage
-from t2fpv_bench.training.profiles import Profile, get_profile
+from t2fpv_bench.training.loop import PluginFailure, TrainingFailed, train_stage
+from t2fpv_bench.training.profiles import Profile, resolve_profile
 
 #: The history-error columns, in table order.
 COLUMNS = ("all", "missing", "before_first", "between", "after_last")
@@ -46,7 +46,7 @@ def evaluate_imputation(
     progress: bool = False,
 ) -> dict[str, Any]:
     """History error of ``imputer`` [+ ``corrector``] on the test split of every fold."""
-    prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    prof = resolve_profile(profile)
     folds = list(dict.fromkeys(folds or FOLDS))
     bad = [f for f in folds if f not in FOLDS]
     if bad:
@@ -125,8 +125,7 @@ def _train_corrector(ds: Any, fold: str, profile: Profile, seed: int, imputer: A
     from t2fpv_bench.pipeline import impute_history
 
     label = plugin_label(corrector)
-    settings = StageSettings.from_spec(type(corrector).training_spec, profile.epochs,
-                                       profile.max_train_batches)
+    settings = profile.stage_settings(type(corrector).training_spec, type(corrector).name)
     tb = ds.split(fold, "train").training_batch()
     base = torch.as_tensor(np.asarray(
         guarded(lambda: impute_history(tb.inference(), imputer, postprocess=False),

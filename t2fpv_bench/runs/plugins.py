@@ -118,9 +118,12 @@ def trainable(obj: Any) -> bool:
     return has_trainable_parameters(obj)
 
 
+def stage_owner(corrector: Any, predictor: Any) -> Any:
+    """The plugin whose training spec the corrector + predictor stage follows: the
+    predictor, else (a fixed predictor after a trainable corrector) the corrector."""
+    return predictor if trainable(predictor) or corrector is None else corrector
+
+
 def stage_spec(corrector: Any, predictor: Any) -> TrainingSpec:
-    """The training spec of the corrector + predictor stage: the predictor's, else (a fixed
-    predictor after a trainable corrector) the corrector's."""
-    if trainable(predictor) or corrector is None:
-        return type(predictor).training_spec
-    return type(corrector).training_spec
+    """The training spec of the corrector + predictor stage (that of :func:`stage_owner`)."""
+    return type(stage_owner(corrector, predictor)).training_spec

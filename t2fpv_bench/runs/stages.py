@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import fcntl
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -83,48 +83,76 @@ def train_predictor(ds: Any, fold: str, profile: Profile, seed: int, settings: S
     from t2fpv_bench.pipeline import impute_history, run_inference
 
     modules = {plugin_label(m): m for m in (corrector, predictor) if trainable(m)}
-    train = ds.split(fold, "train")
-    tb = train.training_batch()
-    scene_np = tb.inference()
     trains_corrector = corrector is not None and trainable(corrector)
-    # the history every training batch starts from: the imputer's output, then a
-    # non-trainable corrector and the post-processing, unless a trainable corrector comes
-    # between imputation and post-processing (then both happen per batch below)
-    base = guarded(lambda: impute_history(
-        scene_np, imputer, None if trains_corrector else corrector,
-        postprocess=not trains_corrector), plugin_label(imputer))
-    base_t = torch.as_tensor(np.asarray(to_numpy(base), dtype=np.float32), device=device)
-    tb_t = tb.to_torch(device=device)
-    start = np.asarray(tb.scene_start)
     pred_label = plugin_label(predictor)
 
-    def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
-        batch = tb_t.select_scenes(scenes)
-        hist = base_t[torch.as_tensor(scene_rows(start, scenes)[0], device=device)]
-        losses: dict[str, torch.Tensor] = {}
-        if trains_corrector:
-            label = plugin_label(corrector)
-            out = guarded(lambda: corrector.loss(batch, hist), label)
-            if not (isinstance(out, tuple) and len(out) == 2):
-                raise PluginFailure(label, "loss() must return (loss, corrected_history)")
-            losses[label], hist = out
-            hist = guarded(lambda: imputer.postprocess(hist), plugin_label(imputer))
-        if trainable(predictor):
-            losses[pred_label] = guarded(lambda: predictor.loss(batch, hist), pred_label)
-        return losses
+    def losses_on(tb: TrainingBatch) -> Callable[[np.ndarray], dict[str, torch.Tensor]]:
+        """The summed-loss step over scenes of ``tb``."""
+        # the history every batch starts from: the imputer's output, then a non-trainable
+        # corrector and the post-processing, unless a trainable corrector comes between
+        # imputation and post-processing (then both happen per batch below)
+        base = guarded(lambda: impute_history(
+            tb.inference(), imputer, None if trains_corrector else corrector,
+            postprocess=not trains_corrector), plugin_label(imputer))
+        base_t = torch.as_tensor(np.asarray(to_numpy(base), dtype=np.float32), device=device)
+        tb_t = tb.to_torch(device=device)
+        start = np.asarray(tb.scene_start)
 
+        def step(scenes: np.ndarray) -> dict[str, torch.Tensor]:
+            batch = tb_t.select_scenes(scenes)
+            hist = base_t[torch.as_tensor(scene_rows(start, scenes)[0], device=device)]
+            losses: dict[str, torch.Tensor] = {}
+            if trains_corrector:
+                label = plugin_label(corrector)
+                out = guarded(lambda: corrector.loss(batch, hist), label)
+                if not (isinstance(out, tuple) and len(out) == 2):
+                    raise PluginFailure(label, "loss() must return (loss, corrected_history)")
+                losses[label], hist = out
+                hist = guarded(lambda: imputer.postprocess(hist), plugin_label(imputer))
+            if trainable(predictor):
+                losses[pred_label] = guarded(lambda: predictor.loss(batch, hist), pred_label)
+            return losses
+
+        return step
+
+    tb = ds.split(fold, "train").training_batch()
+    step = losses_on(tb)
     val_truth = validation_batch(ds, fold, profile, seed)
-    val_batch, val_gt = val_truth.inference(), val_truth.gt_fut
+    if settings.selection == "val_loss":
+        val_step = losses_on(val_truth)
 
-    def validate() -> float:
-        pred = guarded(lambda: run_inference(val_batch, imputer, predictor, corrector,
-                                             k=K, seed=seed), pred_label)
-        pred = check_predictions(pred, val_batch.num_agents, predictor)
-        ade, _ = metrics.min_ade_fde(pred, val_gt)
-        return float(np.mean(ade))
+        def validate() -> float:
+            return validation_loss(modules, val_step, val_truth.num_scenes,
+                                   settings.batch_scenes)
+    else:
+        val_batch, val_gt = val_truth.inference(), val_truth.gt_fut
+
+        def validate() -> float:
+            pred = guarded(lambda: run_inference(val_batch, imputer, predictor, corrector,
+                                                 k=K, seed=seed), pred_label)
+            pred = check_predictions(pred, val_batch.num_agents, predictor)
+            ade, _ = metrics.min_ade_fde(pred, val_gt)
+            return float(np.mean(ade))
 
     return train_stage(modules, tb.num_scenes, step, validate, settings, seed, checkpoint,
                        fingerprint, f"fold {fold}", progress)
+
+
+def validation_loss(modules: Mapping[str, torch.nn.Module],
+                    step: Callable[[np.ndarray], Mapping[str, torch.Tensor]],
+                    num_scenes: int, batch_scenes: int) -> float:
+    """The mean over scenes, in batches of ``batch_scenes`` in scene order, of the summed
+    losses ``step`` returns, with ``modules`` in eval mode and no gradients (the
+    ``val_loss`` selection)."""
+    for m in modules.values():
+        m.eval()
+    total, weight = 0.0, 0
+    with torch.no_grad():
+        for i in range(0, num_scenes, batch_scenes):
+            scenes = np.arange(i, min(i + batch_scenes, num_scenes))
+            total += float(sum(step(scenes).values())) * len(scenes)
+            weight += len(scenes)
+    return total / max(weight, 1)
 
 
 class DatasetMismatch(BenchError):
@@ -146,8 +174,7 @@ def train_imputer(ds: Any, fold: str, profile: Profile, seed: int, imputer: torc
     summary (cache key, whether it was cached, best epoch, epoch log, settings).  Concurrent
     callers with the same key train it once: the others wait and load the cached model."""
     cls = type(imputer)
-    settings = StageSettings.from_spec(cls.training_spec, profile.imputer_epochs,
-                                       profile.max_train_batches)
+    settings = profile.stage_settings(cls.training_spec, cls.name, "imputer")
     identity = {
         "dataset": ds.content_hash, "fold": fold, "seed": seed,
         "imputer": describe(cls), "config": imputer.get_config(),
@@ -197,14 +224,24 @@ def _train_imputer_locked(ds: Any, fold: str, profile: Profile, seed: int,
         batch = tb_t.select_scenes(scenes)
         return {label: guarded(lambda: imputer.loss(batch), label)}
 
-    def validate() -> float:
+    def history_error() -> float:
         hist = guarded(lambda: impute_history(val_batch, imputer), label)
         return float(metrics.history_error(to_numpy(hist), gt_hist, valid)["all"])
 
-    result = train_stage({label: imputer}, train.num_scenes, step, validate, settings, seed,
+    def val_loss() -> float:
+        val_t = val_truth.to_torch(device=device)
+        return validation_loss({label: imputer}, lambda scenes: {label: guarded(
+            lambda: imputer.loss(val_t.select_scenes(scenes)), label)},
+            val_truth.num_scenes, settings.batch_scenes)
+
+    by_loss = settings.selection == "val_loss"
+    result = train_stage({label: imputer}, train.num_scenes, step,
+                         val_loss if by_loss else history_error, settings, seed,
                          folder / "checkpoint.pt", key, f"fold {fold} imputer", progress)
     imputer.load_state_dict(result.best_state[label])
-    summary = {"best_epoch": result.best_epoch, "best_val_history_error": result.best_score,
+    best_error = history_error() if by_loss else result.best_score
+    summary = {"best_epoch": result.best_epoch, "best_val_history_error": best_error,
+               "best_val_score": result.best_score,
                "epochs": result.epoch_log, "train_time_s": result.train_time_s,
                "settings": settings.to_dict(), "dataset_hash": ds.content_hash}
     save_atomic({"version": CHECKPOINT_VERSION, "fingerprint": key,

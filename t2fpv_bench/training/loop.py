@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from t2fpv_bench.api import Plugin, TrainingSpec
+from t2fpv_bench.api import OPTIMIZERS, Plugin, TrainingSpec
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.training.checkpoint import (
     CHECKPOINT_VERSION,
@@ -45,12 +45,21 @@ class PluginFailure(Exception):
         self.detail = detail
 
 
+#: How the learning rate decays within a stage: ``step`` (the ``lr_schedule`` factors, per
+#: epoch: the reference behaviour) or ``cosine`` (half a cosine from the peak ``lr`` after the
+#: warm-up down to 0 at the stage's last optimiser step).
+LR_DECAYS = ("step", "cosine")
+
+
 @dataclass(frozen=True)
 class StageSettings:
     """Optimiser and budget of one training stage (all recorded in the result).
 
     ``lr_schedule`` holds ``(epoch, factor)`` steps already mapped onto this stage's ``epochs``
-    (see :meth:`from_spec`); ``select_from`` is the first epoch eligible for model selection.
+    (see :meth:`from_spec`); ``select_from`` is the first epoch eligible for model selection;
+    ``selection`` the validation score it selects by (:data:`t2fpv_bench.api.SELECTIONS`).
+    ``warmup_steps`` optimiser steps ramp the rate linearly up to ``lr`` (0: none), after which
+    ``lr_decay`` (:data:`LR_DECAYS`) shapes it.
     """
 
     epochs: int
@@ -62,21 +71,36 @@ class StageSettings:
     optimizer: str = "AdamW"
     lr_schedule: tuple[tuple[int, float], ...] = ()
     select_from: int = 1
+    momentum: float = 0.0
+    selection: str = "val_min_ade"
+    lr_decay: str = "step"
+    warmup_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.lr_decay not in LR_DECAYS:
+            raise BenchError(f"unknown lr decay {self.lr_decay!r}: expected one of "
+                             f"{', '.join(LR_DECAYS)}")
+        if int(self.epochs) < 1 or int(self.warmup_steps) < 0 or not self.lr > 0:
+            raise BenchError(f"stage settings need epochs >= 1, lr > 0 and warmup_steps >= 0, "
+                             f"got epochs={self.epochs}, lr={self.lr}, "
+                             f"warmup_steps={self.warmup_steps}")
 
     @classmethod
     def from_spec(cls, spec: TrainingSpec, epochs: int | None = None,
                   max_train_batches: int | None = None, lr: float | None = None,
-                  batch_scenes: int = 32) -> StageSettings:
+                  batch_scenes: int | None = None) -> StageSettings:
         """Settings of a stage that trains by ``spec`` for ``epochs`` epochs (default: the
-        spec's own budget), its schedule scaled to that budget; ``lr`` overrides the rate."""
+        spec's own budget), its schedule scaled to that budget; ``lr`` overrides the rate,
+        ``batch_scenes`` the spec's batch size."""
         n = int(spec.epochs if epochs is None else epochs)
         return cls(
             epochs=n, lr=float(spec.lr if lr is None else lr),
             weight_decay=float(spec.weight_decay), grad_clip_norm=spec.grad_clip,
-            batch_scenes=int(batch_scenes), max_train_batches=max_train_batches,
-            optimizer=spec.optimizer,
+            batch_scenes=int(spec.batch_scenes if batch_scenes is None else batch_scenes),
+            max_train_batches=max_train_batches, optimizer=spec.optimizer,
             lr_schedule=tuple((spec.scale_epoch(e, n), f) for e, f in spec.lr_schedule),
             select_from=min(n, spec.scale_epoch(spec.select_from, n)),
+            momentum=float(spec.momentum), selection=spec.selection,
         )
 
     def lr_factor(self, epoch: int) -> float:
@@ -86,6 +110,19 @@ class StageSettings:
             if epoch >= start:
                 factor = f
         return factor
+
+    def lr_at(self, step: int, epoch: int, total_steps: int) -> float:
+        """Learning rate of 0-based optimiser ``step``, taken in 1-based ``epoch`` of a stage
+        of ``total_steps`` steps."""
+        if self.lr_decay == "cosine":
+            span = max(int(total_steps) - self.warmup_steps, 1)
+            t = min(max(step - self.warmup_steps, 0) / span, 1.0)
+            factor = 0.5 * (1.0 + math.cos(math.pi * t))
+        else:
+            factor = self.lr_factor(epoch)
+        if step < self.warmup_steps:
+            factor *= (step + 1) / self.warmup_steps
+        return self.lr * factor
 
     def to_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict."""
@@ -125,7 +162,10 @@ def _make_optimizer(params: list[torch.nn.Parameter], s: StageSettings) -> torch
         return torch.optim.AdamW(params, lr=s.lr, weight_decay=s.weight_decay)
     if s.optimizer == "Adam":
         return torch.optim.Adam(params, lr=s.lr, weight_decay=s.weight_decay)
-    raise BenchError(f"unknown optimizer {s.optimizer!r}: expected AdamW or Adam")
+    if s.optimizer == "SGD":
+        return torch.optim.SGD(params, lr=s.lr, momentum=s.momentum,
+                               weight_decay=s.weight_decay)
+    raise BenchError(f"unknown optimizer {s.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
 
 
 def train_stage(
@@ -168,7 +208,9 @@ def train_stage(
 
     per_epoch = len(epoch_batches(np.arange(num_scenes), settings.batch_scenes,
                                   settings.max_train_batches))
-    bar = _progress(settings.epochs * per_epoch, start * per_epoch, where, progress)
+    total_steps = settings.epochs * per_epoch
+    steps = sum(int(e["batches"]) for e in log)
+    bar = _progress(total_steps, start * per_epoch, where, progress)
     try:
         for epoch in range(start, settings.epochs):
             t0 = time.perf_counter()
@@ -176,13 +218,17 @@ def train_stage(
                 m.train()
                 if isinstance(m, Plugin):  # e.g. a teacher-forcing schedule
                     m.on_epoch_start(epoch + 1, settings.epochs)
-            for group in opt.param_groups:
-                group["lr"] = settings.lr * settings.lr_factor(epoch + 1)
             bar.set_description(f"{where} epoch {epoch + 1}/{settings.epochs}")
             order = epoch_order(num_scenes, seed, epoch)
             total, count, parts = 0.0, 0, {}
+            first_lr = None
             for scenes in epoch_batches(order, settings.batch_scenes,
                                         settings.max_train_batches):
+                lr = settings.lr_at(steps, epoch + 1, total_steps)
+                first_lr = lr if first_lr is None else first_lr
+                for group in opt.param_groups:
+                    group["lr"] = lr
+                steps += 1
                 losses = _step(modules, step_fn, scenes, params, opt, settings, where, epoch)
                 for who, value in losses.items():
                     parts[who] = parts.get(who, 0.0) + value
@@ -205,7 +251,8 @@ def train_stage(
             spent += time.perf_counter() - t0
             log.append({"epoch": epoch + 1, "train_loss": total / max(count, 1),
                         "train_losses": {k: v / max(count, 1) for k, v in parts.items()},
-                        "batches": count, "val_score": score,
+                        "batches": count, "steps": steps, "lr": first_lr,
+                        "val_score": score,
                         "time_s": time.perf_counter() - t0})
             bar.set_postfix(loss=f"{total / max(count, 1):.4f}", val=f"{score:.4f}")
             save_atomic(

@@ -1,53 +1,142 @@
 """Training profiles: how much of the reference training budget a run spends.
 
-A profile never changes the model, the optimiser or the data a run is *scored* on: the test split
-is always scored completely.  It only bounds the training budget (epochs, train batches per
-epoch) and the size of the validation subset used for model selection.  The profile's name is
-part of every result record and of the run directory name, so numbers from different profiles
-never mix.
+A profile never changes the model or the data a run is *scored* on: the test split is always
+scored completely.  It bounds the training budget (epochs, train batches per epoch) and the size
+of the validation subset used for model selection, and it may carry per-model settings (epochs,
+peak learning rate, warm-up, cosine or step decay, selection window) that replace the model's
+reference hyperparameters.  Every record carries the profile in full, with the settings that
+differ from the model's reference ones (:func:`deviation`).  The profile's name is part of every
+result record and of the run directory name, so numbers from different profiles never mix.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from t2fpv_bench.api import TrainingSpec
 from t2fpv_bench.errors import BenchError
+from t2fpv_bench.training.loop import LR_DECAYS, StageSettings
+
+#: The stages a profile budgets: a trainable imputer's own stage, and the corrector + predictor.
+STAGES = ("imputer", "predictor")
+
+
+@dataclass(frozen=True)
+class ModelBudget:
+    """A profile's settings for one model (keyed by the plugin's registry name), each replacing
+    the reference value when not None.
+
+    ``epochs``: epochs of the model's stage; ``lr``: the peak learning rate; ``warmup_steps``:
+    optimiser steps of linear warm-up to ``lr``; ``lr_decay``: ``step`` or ``cosine``
+    (:data:`~t2fpv_bench.training.loop.LR_DECAYS`); ``lr_schedule``: the ``(epoch, factor)`` steps
+    of a step decay, in this budget's epochs (None: the reference steps, scaled);
+    ``select_from``: the first epoch eligible for model selection (None: the reference epoch,
+    scaled).
+    """
+
+    epochs: int | None = None
+    lr: float | None = None
+    warmup_steps: int = 0
+    lr_decay: str | None = None
+    lr_schedule: tuple[tuple[int, float], ...] | None = None
+    select_from: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.lr_decay is not None and self.lr_decay not in LR_DECAYS:
+            raise BenchError(f"model budget lr_decay {self.lr_decay!r}: expected one of "
+                             f"{', '.join(LR_DECAYS)}")
+        if self.epochs is not None and int(self.epochs) < 1:
+            raise BenchError(f"model budget epochs {self.epochs}: expected >= 1")
+        if self.lr is not None and not self.lr > 0:
+            raise BenchError(f"model budget lr {self.lr}: expected > 0")
 
 
 @dataclass(frozen=True)
 class Profile:
     """A training budget.
 
-    ``epochs``: epochs of the predictor (+ corrector) stage.  ``max_train_batches``: at most this
-    many batches of 32 scenes per epoch (a fresh seeded shuffle every epoch, so successive epochs
-    see different scenes); None = the whole train split.  ``max_val_scenes``: validation minADE
-    for model selection on a fixed seeded subset of this many val scenes; None = all.
-    ``imputer_epochs``: epochs of a trainable imputer's own stage; None = the imputer's reference
-    count (its ``default_epochs`` attribute).
+    ``epochs``: epochs of the predictor (+ corrector) stage; None = the model's reference count
+    (its ``training_spec.epochs``).  ``max_train_batches``: at most this many batches per epoch
+    (a fresh seeded shuffle every epoch, so successive epochs see different scenes); None = the
+    whole train split.  ``max_val_scenes``: model selection on a fixed seeded subset of this
+    many val scenes; None = all.  ``imputer_epochs``: epochs of a trainable imputer's own stage;
+    None = the imputer's reference count.  ``description``: what the profile is for (its numbers
+    are described by :meth:`budget`).  ``models``: per-model settings by plugin name.
     """
 
     name: str
-    epochs: int
+    epochs: int | None
     max_train_batches: int | None
     max_val_scenes: int | None
     imputer_epochs: int | None
     description: str
+    models: Mapping[str, ModelBudget] = field(default_factory=dict)
+
+    def budget(self) -> str:
+        """The profile's numbers in words (generated, so it cannot disagree with them)."""
+        def count(n: int | None, what: str, default: str) -> str:
+            return default if n is None else f"{n} {what}"
+
+        parts = [
+            count(self.epochs, "epochs", "the model's reference epochs"),
+            count(self.max_train_batches, "train batches per epoch", "the whole train split"),
+            count(self.max_val_scenes, "val scenes for model selection",
+                  "model selection on the whole val split"),
+            count(self.imputer_epochs, "imputer epochs", "the imputer's reference epochs"),
+        ]
+        for name, b in sorted(self.models.items()):
+            set_ = {f.name: getattr(b, f.name) for f in fields(b)}
+            given = ", ".join(f"{k} {v}" for k, v in set_.items()
+                              if v is not None and not (k == "warmup_steps" and v == 0))
+            parts.append(f"{name}: {given or 'reference'}")
+        return "; ".join(parts)
+
+    def stage_settings(self, spec: TrainingSpec, model: str, stage: str = "predictor",
+                       lr: float | None = None) -> StageSettings:
+        """The settings a ``stage`` (:data:`STAGES`) of plugin ``model`` trains with under this
+        profile: the reference ``spec``, scaled to the profile's epochs, with the model's
+        settings applied; ``lr`` (a run's explicit learning rate) overrides them all."""
+        if stage not in STAGES:
+            raise BenchError(f"unknown stage {stage!r}: expected one of {', '.join(STAGES)}")
+        b = self.models.get(model, ModelBudget())
+        epochs = b.epochs if b.epochs is not None else (
+            self.epochs if stage == "predictor" else self.imputer_epochs)
+        s = StageSettings.from_spec(spec, epochs, self.max_train_batches,
+                                    lr=lr if lr is not None else b.lr)
+        changes: dict[str, Any] = {"warmup_steps": int(b.warmup_steps)}
+        if b.lr_decay is not None:
+            changes["lr_decay"] = b.lr_decay
+        if b.lr_schedule is not None:
+            changes["lr_schedule"] = tuple((int(e), float(f)) for e, f in b.lr_schedule)
+        if b.select_from is not None:
+            changes["select_from"] = min(s.epochs, int(b.select_from))
+        return replace(s, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the profile as a JSON-ready dict."""
-        return asdict(self)
+        """Return the profile as a JSON-ready dict (with its :meth:`budget` in words)."""
+        out = asdict(self)
+        out["models"] = {k: asdict(v) for k, v in sorted(self.models.items())}
+        out["budget"] = self.budget()
+        return out
+
+
+def deviation(reference: StageSettings, actual: StageSettings) -> dict[str, dict[str, Any]]:
+    """The settings of ``actual`` that differ from the ``reference`` ones:
+    ``{field: {"reference": value, "profile": value}}`` (JSON-ready)."""
+    ref, act = reference.to_dict(), actual.to_dict()
+    return {k: {"reference": ref[k], "profile": act[k]} for k in ref if ref[k] != act[k]}
 
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
-        epochs=100,
+        epochs=None,
         max_train_batches=None,
         max_val_scenes=None,
         imputer_epochs=None,
-        description="reference hyperparameters: 100 epochs over the whole train split, "
-        "model selection on the whole val split",
+        description="the reference hyperparameters of every model",
     ),
     "quick": Profile(
         name="quick",
@@ -55,9 +144,9 @@ PROFILES: dict[str, Profile] = {
         max_train_batches=80,
         max_val_scenes=300,
         imputer_epochs=5,
-        description="same model and optimiser; 10 epochs of at most 80 batches (2560 "
-        "scenes, a fresh seeded shuffle each epoch), model selection on a fixed 300-scene val "
-        "subset; imputer stage 5 epochs",
+        description="same model and optimiser, a tenth of the reference epochs or less; the "
+        "train batches come from a fresh seeded shuffle each epoch, the val scenes are a fixed "
+        "seeded subset",
     ),
     "smoke": Profile(
         name="smoke",
@@ -65,8 +154,8 @@ PROFILES: dict[str, Profile] = {
         max_train_batches=3,
         max_val_scenes=32,
         imputer_epochs=2,
-        description="seconds per fold, for checking that a combination runs: 2 epochs of 3 "
-        "batches, model selection on 32 val scenes; the test split is still scored completely",
+        description="seconds per fold, for checking that a combination runs; the test split is "
+        "still scored completely",
     ),
 }
 
@@ -75,7 +164,12 @@ def get_profile(name: str) -> Profile:
     """Return the named profile; a clear error lists the known ones."""
     try:
         return PROFILES[name]
-    except KeyError:
+    except (KeyError, TypeError):
         raise BenchError(
             f"unknown profile {name!r}: expected one of {', '.join(PROFILES)}"
         ) from None
+
+
+def resolve_profile(profile: str | Profile) -> Profile:
+    """``profile`` itself, or the built-in profile of that name (else a :class:`BenchError`)."""
+    return profile if isinstance(profile, Profile) else get_profile(profile)

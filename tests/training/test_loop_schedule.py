@@ -38,7 +38,7 @@ def test_spec_scaling_and_lr_at() -> None:
     with pytest.raises(ValueError, match="lr_schedule"):
         TrainingSpec(lr_schedule=((0, 0.1),))
     with pytest.raises(ValueError, match="optimizer"):
-        TrainingSpec(optimizer="SGD")
+        TrainingSpec(optimizer="RMSprop")
 
 
 def test_loop_applies_schedule_hook_and_selection_window(tmp_path, monkeypatch) -> None:
