@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "impute",
     "ablate",
     "run",
+    "curves",
     "grid",
     "submit",
     "leaderboard",
