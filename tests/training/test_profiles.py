@@ -1,0 +1,96 @@
+"""Profiles: the built-in budgets as documented, per-model settings and their recorded deviation
+from the reference, the paper profile on the declared epochs, unknown names refused."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from t2fpv_bench.api import TrainingSpec
+from t2fpv_bench.errors import BenchError
+from t2fpv_bench.grid.plan import GridSpec
+from t2fpv_bench.runs import RunConfig
+from t2fpv_bench.training.loop import StageSettings
+from t2fpv_bench.training.profiles import PROFILES, ModelBudget, Profile, deviation, get_profile
+
+RUNNING = Path(__file__).resolve().parents[2] / "docs" / "running.md"
+
+
+def _doc_rows() -> dict[str, list[str]]:
+    """The profile table of docs/running.md: name -> its cells."""
+    rows = {}
+    text = RUNNING.read_text()
+    section = text[text.index("\n## Profiles"):]
+    section = section[:section.index("\n## ", 1)]
+    for line in section.splitlines():
+        m = re.match(r"\| `(\w+)` \|(.*)\|$", line)
+        if m:
+            rows[m.group(1)] = [c.strip() for c in m.group(2).split("|")]
+    return rows
+
+
+def _number(cell: str) -> int | None:
+    m = re.match(r"(\d[\d,]*)", cell)
+    return int(m.group(1).replace(",", "")) if m else None
+
+
+def test_builtin_numbers_match_the_documented_table() -> None:
+    rows = _doc_rows()
+    assert set(rows) == set(PROFILES)
+    for name, p in PROFILES.items():
+        epochs, batches, val, imputer = (_number(c) for c in rows[name][:4])
+        assert (p.epochs, p.max_train_batches, p.max_val_scenes, p.imputer_epochs) == \
+            (epochs, batches, val, imputer), name
+    q = PROFILES["quick"]
+    assert (q.epochs, q.max_train_batches, q.max_val_scenes, q.imputer_epochs) == (10, 80, 300, 5)
+    s = PROFILES["smoke"]
+    assert (s.epochs, s.max_train_batches, s.max_val_scenes, s.imputer_epochs) == (2, 3, 32, 2)
+    # the recorded words are generated from the numbers
+    assert q.to_dict()["budget"].startswith("10 epochs; 80 train batches per epoch; 300 val "
+                                            "scenes for model selection; 5 imputer epochs")
+
+
+def test_paper_trains_the_declared_budget_and_records_no_deviation() -> None:
+    spec = TrainingSpec(lr=1e-3, epochs=250, lr_schedule=((151, 0.1),), select_from=30)
+    s = PROFILES["paper"].stage_settings(spec, "ported")
+    assert (s.epochs, s.lr_schedule, s.select_from) == (250, ((151, 0.1),), 30)
+    assert deviation(StageSettings.from_spec(spec), s) == {}
+    q = PROFILES["quick"].stage_settings(spec, "ported")
+    assert (q.epochs, q.lr_schedule) == (10, ((7, 0.1),))
+    assert set(deviation(StageSettings.from_spec(spec), q)) == {
+        "epochs", "lr_schedule", "select_from", "max_train_batches"}
+
+
+def test_model_budget_replaces_only_its_model_and_is_recorded_as_deviation() -> None:
+    prof = Profile("try", epochs=10, max_train_batches=None, max_val_scenes=None,
+                   imputer_epochs=None, description="test",
+                   models={"sgnet": ModelBudget(epochs=25, lr=1e-3, warmup_steps=50,
+                                                lr_decay="cosine", select_from=20)})
+    spec = TrainingSpec(lr=1e-4, epochs=100)
+    s = prof.stage_settings(spec, "sgnet")
+    assert (s.epochs, s.lr, s.warmup_steps, s.lr_decay, s.select_from) == \
+        (25, 1e-3, 50, "cosine", 20)
+    assert deviation(StageSettings.from_spec(spec), s) == {
+        "epochs": {"reference": 100, "profile": 25}, "lr": {"reference": 1e-4, "profile": 1e-3},
+        "warmup_steps": {"reference": 0, "profile": 50},
+        "lr_decay": {"reference": "step", "profile": "cosine"},
+        "select_from": {"reference": 1, "profile": 20}}
+    other = prof.stage_settings(spec, "vrnn")
+    assert (other.epochs, other.lr, other.lr_decay, other.warmup_steps) == (10, 1e-4, "step", 0)
+    assert prof.stage_settings(spec, "sgnet", lr=5e-4).lr == 5e-4  # an explicit --lr wins
+    assert prof.to_dict()["models"]["sgnet"]["lr_decay"] == "cosine"
+    assert "sgnet: epochs 25, lr 0.001, warmup_steps 50, lr_decay cosine" in prof.budget()
+
+
+def test_unknown_profile_names_are_refused_by_the_library_and_grid_apis() -> None:
+    for make in (lambda: RunConfig(imputer="linear", predictor="cv", profile="papr"),
+                 lambda: GridSpec(imputers=["linear"], predictors=["cv"], cofe="off",
+                                  profile="papr")):
+        with pytest.raises(BenchError) as exc:
+            make()
+        line = str(exc.value)
+        assert "\n" not in line and "'papr'" in line and "paper, quick, smoke" in line
+    with pytest.raises(BenchError, match="unknown profile"):
+        get_profile(None)  # type: ignore[arg-type]
