@@ -97,12 +97,10 @@ def curves_table(curves: list[dict[str, Any]]) -> Table:
 def curves_png(curves: list[dict[str, Any]], title: str = "learning curves") -> bytes:
     """The curves as one PNG: train loss, validation score and learning rate (rows) against
     optimiser steps, one line per (run, fold); deterministic bytes for the same curves."""
-    from matplotlib.figure import Figure
+    # the reports' matplotlib set-up (Agg, fonts, no timestamps), so the bytes are the same
+    from t2fpv_bench.reports.figures import _plt, plain, to_png
 
-    from t2fpv_bench.reports.figures import plain, to_png
-
-    fig = Figure(figsize=(7.0, 7.5))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = _plt().subplots(3, 1, sharex=True, figsize=(7.0, 7.5))
     for c in curves:
         xs = [p["steps"] for p in c["points"]]
         label = plain(f"{c['run']} {c['fold']}" + ("" if c["finished"] else " (unfinished)"))

@@ -1,0 +1,66 @@
+"""Learning curves from run directories: finished folds from folds/<fold>.json, unfinished ones
+from their checkpoint, lr and steps derived for records that predate them; the PNG command."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from t2fpv_bench import cli
+from t2fpv_bench.jsonio import write_json_atomic
+from t2fpv_bench.runs.curves import collect_curves
+from t2fpv_bench.training.checkpoint import CHECKPOINT_VERSION, save_atomic
+
+TRAINING = {"epochs": 3, "lr": 0.01, "lr_schedule": [[3, 0.1]], "batch_scenes": 32,
+            "selection": "val_min_ade", "k": 20}
+
+
+def _entry(epoch: int, loss: float, val: float, **extra: float) -> dict:
+    return {"epoch": epoch, "train_loss": loss, "train_losses": {}, "batches": 4,
+            "val_score": val, "time_s": 1.0, **extra}
+
+
+def _run_dir(root: Path) -> Path:
+    run = root / "linear-none-x-paper-seed1"
+    write_json_atomic({"fingerprint": "f", "profile": {"name": "paper"}, "training": TRAINING},
+                      run / "run.json")
+    # a finished fold written before the epoch log held lr and steps
+    write_json_atomic({"fold": "eth", "best_epoch": 2, "test": {"min_ade": 0.9},
+                       "training": {"epochs": [_entry(1, 3.0, 1.5), _entry(2, 2.0, 1.1),
+                                               _entry(3, 1.5, 1.2)]}},
+                      run / "folds" / "eth.json")
+    # a fold still training: its curve so far is in the checkpoint
+    save_atomic({"version": CHECKPOINT_VERSION, "epoch": 1, "best_epoch": 1, "epoch_log": [
+        _entry(1, 4.0, 2.0, lr=0.01, steps=4)]}, run / "checkpoints" / "hotel.pt")
+    return run
+
+
+def test_curves_read_finished_and_unfinished_folds(tmp_path) -> None:
+    run = _run_dir(tmp_path)
+    eth, hotel = collect_curves([run])
+    assert (eth["fold"], eth["finished"], eth["best_epoch"], eth["test_min_ade"]) == \
+        ("eth", True, 2, 0.9)
+    assert [(p["steps"], p["lr"], p["val_score"]) for p in eth["points"]] == \
+        [(4, 0.01, 1.5), (8, 0.01, 1.1), (12, 0.001, 1.2)]  # the step at epoch 3
+    assert (hotel["fold"], hotel["finished"], hotel["test_min_ade"]) == ("hotel", False, None)
+    assert hotel["points"] == [{"epoch": 1, "steps": 4, "train_loss": 4.0, "val_score": 2.0,
+                                "lr": 0.01}]
+
+
+def test_curves_command_writes_the_same_png_and_refuses_bad_input(tmp_path, capsys) -> None:
+    run = _run_dir(tmp_path)
+    out = tmp_path / "c.png"
+    assert cli.main(["curves", str(run), "--out", str(out), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["figure"] == str(out) and [c["fold"] for c in got["curves"]] == ["eth", "hotel"]
+    first = out.read_bytes()
+    assert first.startswith(b"\x89PNG\r\n\x1a\n")
+    assert cli.main(["curves", str(run), "--out", str(out)]) == 2  # exists, no --force
+    assert "already exists" in capsys.readouterr().err
+    assert cli.main(["curves", str(run), "--out", str(out), "--force"]) == 0
+    assert out.read_bytes() == first  # deterministic
+    capsys.readouterr()
+    assert cli.main(["curves", str(tmp_path / "nothing"), "--out", str(tmp_path / "n.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no run.json" in err[0]
+    assert not (tmp_path / "n.png").exists()
