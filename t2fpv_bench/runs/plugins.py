@@ -11,7 +11,7 @@ import inspect
 from dataclasses import dataclass
 from typing import Any
 
-from t2fpv_bench.api import KINDS, plugin_label
+from t2fpv_bench.api import KINDS, TrainingSpec, plugin_label
 from t2fpv_bench.arrays import has_trainable_parameters
 from t2fpv_bench.jsonio import content_sha256, plain
 from t2fpv_bench.runs.config import RunConfig, RunError
@@ -123,3 +123,7 @@ def stage_owner(corrector: Any, predictor: Any) -> Any:
     predictor, else (a fixed predictor after a trainable corrector) the corrector."""
     return predictor if trainable(predictor) or corrector is None else corrector
 
+
+def stage_spec(corrector: Any, predictor: Any) -> TrainingSpec:
+    """The training spec of the corrector + predictor stage (that of :func:`stage_owner`)."""
+    return type(stage_owner(corrector, predictor)).training_spec
