@@ -47,7 +47,8 @@ class PluginFailure(Exception):
 
 #: How the learning rate decays within a stage: ``step`` (the ``lr_schedule`` factors, per
 #: epoch: the reference behaviour) or ``cosine`` (half a cosine from the peak ``lr`` after the
-#: warm-up down to 0 at the stage's last optimiser step).
+#: warm-up towards 0 at the end of the stage: step s of T after W warm-up steps gets
+#: 0.5 (1 + cos(pi (s - W) / (T - W)))).
 LR_DECAYS = ("step", "cosine")
 
 
