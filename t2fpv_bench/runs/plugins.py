@@ -12,9 +12,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from t2fpv_bench.api import KINDS, TrainingSpec, plugin_label
-from t2fpv_bench.arrays import has_trainable_parameters
+from t2fpv_bench.arrays import has_trainable_parameters, is_torch_module_class
 from t2fpv_bench.jsonio import content_sha256, plain
 from t2fpv_bench.runs.config import RunConfig, RunError
+from t2fpv_bench.training.loop import StageSettings
+from t2fpv_bench.training.profiles import Profile
 
 _DESCRIPTIONS: dict[type, dict[str, Any]] = {}
 
@@ -89,15 +91,22 @@ class PluginSet:
         return cls(classes, out_options)
 
     def make(self, kind: str) -> Any:
-        """A new instance of the ``kind`` plugin (None when the run has none)."""
+        """A new instance of the ``kind`` plugin (None when the run has none); whatever its
+        constructor raises (a real Ctrl-C aside) becomes a :class:`RunError` naming the plugin,
+        its options and the error."""
         plugin = self.classes[kind]
         if plugin is None:
             return None
         try:
             return plugin(**self.options[kind])
-        except (TypeError, ValueError) as exc:
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - plugin code: any failure (an allocation
+            # of a huge option, sys.exit) is the plugin's, said in one line naming it
+            from t2fpv_bench.registry import describe_failure
+
             raise RunError(f"{plugin_label(plugin)} cannot be built with options "
-                           f"{self.options[kind]}: {exc}") from None
+                           f"{self.options[kind]}: {describe_failure(exc)}") from None
 
     def defaults(self, kind: str) -> dict[str, Any] | None:
         """The configuration of the ``kind`` plugin built without options (None if it
@@ -109,8 +118,10 @@ class PluginSet:
             return self.make(kind).get_config()
         try:
             return plugin().get_config()
-        except Exception:  # a required option: every configuration is explicit
-            return None
+        except KeyboardInterrupt:
+            raise
+        except BaseException:  # noqa: BLE001 - a required option: every configuration is
+            return None  # explicit (and a constructor that fails is reported by make)
 
 
 def trainable(obj: Any) -> bool:
@@ -127,3 +138,10 @@ def stage_owner(corrector: Any, predictor: Any) -> Any:
 def stage_spec(corrector: Any, predictor: Any) -> TrainingSpec:
     """The training spec of the corrector + predictor stage (that of :func:`stage_owner`)."""
     return type(stage_owner(corrector, predictor)).training_spec
+
+
+def imputer_stage_settings(imputer_cls: type | None, profile: Profile) -> StageSettings | None:
+    """The settings of the imputer's own stage under ``profile`` (None: it does not train)."""
+    if imputer_cls is None or not is_torch_module_class(imputer_cls):
+        return None
+    return profile.stage_settings(imputer_cls.training_spec, imputer_cls.name, "imputer")

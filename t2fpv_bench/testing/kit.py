@@ -6,48 +6,15 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from t2fpv_bench.batch import GroundTruthUnavailable
 from t2fpv_bench.testing.checks import _CHECKS, CHECK_NAMES
 from t2fpv_bench.testing.subject import (
+    Check,
     ConformanceError,
     _bind,
     _declared_kind,
-    _needs_gt_message,
     _plugin_label,
     _Subject,
 )
-
-
-@dataclass(frozen=True)
-class Check:
-    """One conformance check bound to one plugin; call it to run it."""
-
-    name: str
-    kind: str
-    plugin: str
-    func: Callable[[], None]
-    #: Why the plugin is known to fail this check (its ``expected_failed_checks``), or None.
-    expected_failure: str | None = None
-
-    @property
-    def id(self) -> str:
-        """A pytest-friendly id, ``<plugin>-<check>``."""
-        return f"{self.plugin}-{self.name}"
-
-    def __call__(self) -> None:
-        try:
-            self.func()
-        except ConformanceError:
-            raise
-        except GroundTruthUnavailable as exc:
-            raise ConformanceError(self.name, _needs_gt_message(exc)) from exc
-        except Exception as exc:  # noqa: BLE001 - any crash is a failed check
-            raise ConformanceError(
-                self.name, f"the plugin raised {type(exc).__name__}: {exc}"
-            ) from exc
-
-    def __repr__(self) -> str:
-        return f"Check({self.id})"
 
 
 @dataclass(frozen=True)
@@ -101,17 +68,24 @@ def expected_failures(obj_or_cls: Any, kind: str | None = None) -> dict[str, str
 
 
 def run_checks(
-    obj_or_cls: Any, kind: str | None = None, name: str | None = None
+    obj_or_cls: Any, kind: str | None = None, name: str | None = None,
+    on_check: Callable[[str, CheckResult | None], None] | None = None,
 ) -> list[CheckResult]:
-    """Run every check of one plugin; return the results (failures do not stop the run)."""
+    """Run every check of one plugin; return the results (failures do not stop the run).
+    ``on_check(name, None)`` is called as each check starts and ``on_check(name, result)``
+    as it ends (``plugins doctor`` times them)."""
     results = []
     for check in iter_checks(obj_or_cls, kind, name):
+        if on_check is not None:
+            on_check(check.name, None)
         try:
             check()
         except ConformanceError as exc:
             results.append(CheckResult(check.name, False, exc.detail, check.expected_failure))
         else:
             results.append(CheckResult(check.name, True, "", check.expected_failure))
+        if on_check is not None:
+            on_check(check.name, results[-1])
     return results
 
 

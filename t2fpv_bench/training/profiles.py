@@ -1,12 +1,14 @@
 """Training profiles: how much of the reference training budget a run spends.
 
-A profile never changes the model or the data a run is *scored* on: the test split is always
-scored completely.  It bounds the training budget (epochs, train batches per epoch) and the size
-of the validation subset used for model selection, and it may carry per-model settings (epochs,
-peak learning rate, warm-up, cosine or step decay, selection window) that replace the model's
-reference hyperparameters.  Every record carries the profile in full, with the settings that
-differ from the model's reference ones (:func:`deviation`).  The profile's name is part of every
-result record and of the run directory name, so numbers from different profiles never mix.
+A profile never changes the model or the data a run is *scored* on: the test split is scored
+completely, except under ``smoke``, which scores a fixed seeded subset of test scenes and says so
+in every fold record (``scored_subset``; such records are never ranked).  It bounds the training
+budget (epochs, train batches per epoch) and the size of the validation subset used for model
+selection, and it may carry per-model settings (epochs, peak learning rate, warm-up, cosine or
+step decay, selection window) that replace the model's reference hyperparameters.  Every record
+carries the profile in full, with the settings that differ from the model's reference ones
+(:func:`deviation`).  The profile's name is part of every result record and of the run directory
+name, so numbers from different profiles never mix.
 """
 
 from __future__ import annotations
@@ -64,6 +66,8 @@ class Profile:
     many val scenes; None = all.  ``imputer_epochs``: epochs of a trainable imputer's own stage;
     None = the imputer's reference count.  ``description``: what the profile is for (its numbers
     are described by :meth:`budget`).  ``models``: per-model settings by plugin name.
+    ``max_test_scenes``: score only a fixed seeded subset of this many test scenes (the record's
+    ``scored_subset`` says so); None = all.
     """
 
     name: str
@@ -73,6 +77,7 @@ class Profile:
     imputer_epochs: int | None
     description: str
     models: Mapping[str, ModelBudget] = field(default_factory=dict)
+    max_test_scenes: int | None = None
 
     def budget(self) -> str:
         """The profile's numbers in words (generated, so it cannot disagree with them)."""
@@ -86,6 +91,8 @@ class Profile:
                   "model selection on the whole val split"),
             count(self.imputer_epochs, "imputer epochs", "the imputer's reference epochs"),
         ]
+        if self.max_test_scenes is not None:
+            parts.append(f"{self.max_test_scenes} test scenes scored (a fixed seeded subset)")
         for name, b in sorted(self.models.items()):
             set_ = {f.name: getattr(b, f.name) for f in fields(b)}
             given = ", ".join(f"{k} {v}" for k, v in set_.items()
@@ -115,8 +122,12 @@ class Profile:
         return replace(s, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the profile as a JSON-ready dict (with its :meth:`budget` in words)."""
+        """Return the profile as a JSON-ready dict (with its :meth:`budget` in words;
+        ``max_test_scenes`` only when set, so the profiles that score everything keep their
+        recorded form)."""
         out = asdict(self)
+        if out["max_test_scenes"] is None:
+            del out["max_test_scenes"]
         out["models"] = {k: asdict(v) for k, v in sorted(self.models.items())}
         out["budget"] = self.budget()
         return out
@@ -154,8 +165,9 @@ PROFILES: dict[str, Profile] = {
         max_train_batches=3,
         max_val_scenes=32,
         imputer_epochs=2,
-        description="seconds per fold, for checking that a combination runs; the test split is "
-        "still scored completely",
+        description="seconds per fold, for checking that a combination runs; scores a fixed "
+        "seeded subset of the test scenes per fold (never ranked)",
+        max_test_scenes=500,
     ),
 }
 

@@ -40,13 +40,14 @@ def test_builtin_numbers_match_the_documented_table() -> None:
     rows = _doc_rows()
     assert set(rows) == set(PROFILES)
     for name, p in PROFILES.items():
-        epochs, batches, val, imputer = (_number(c) for c in rows[name][:4])
-        assert (p.epochs, p.max_train_batches, p.max_val_scenes, p.imputer_epochs) == \
-            (epochs, batches, val, imputer), name
+        epochs, batches, val, imputer, test = (_number(c) for c in rows[name][:5])
+        assert (p.epochs, p.max_train_batches, p.max_val_scenes, p.imputer_epochs,
+                p.max_test_scenes) == (epochs, batches, val, imputer, test), name
     q = PROFILES["quick"]
     assert (q.epochs, q.max_train_batches, q.max_val_scenes, q.imputer_epochs) == (10, 80, 300, 5)
     s = PROFILES["smoke"]
-    assert (s.epochs, s.max_train_batches, s.max_val_scenes, s.imputer_epochs) == (2, 3, 32, 2)
+    assert (s.epochs, s.max_train_batches, s.max_val_scenes, s.imputer_epochs,
+            s.max_test_scenes) == (2, 3, 32, 2, 500)
     # the recorded words are generated from the numbers
     assert q.to_dict()["budget"].startswith("10 epochs; 80 train batches per epoch; 300 val "
                                             "scenes for model selection; 5 imputer epochs")
