@@ -49,6 +49,11 @@ OPTIMIZERS = ("AdamW", "Adam", "SGD")
 #: the validation minADE (K = 20, the inference pipeline) or the validation loss (the summed
 #: ``loss()`` of the trained plugins on the validation scenes, in eval mode, without gradients).
 SELECTIONS = ("val_min_ade", "val_loss")
+#: How a profile may shape the learning rate within a stage: ``step`` (the ``lr_schedule``
+#: factors, per epoch: the reference behaviour) or ``cosine`` (half a cosine from the peak rate
+#: after the warm-up towards 0 at the end of the stage: step s of T after W warm-up steps gets
+#: 0.5 (1 + cos(pi (s - W) / (T - W)))).
+LR_DECAYS = ("step", "cosine")
 
 
 @dataclass(frozen=True)

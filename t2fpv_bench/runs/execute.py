@@ -164,7 +164,9 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
     spec = type(owner).training_spec
     settings = profile.stage_settings(spec, owner.name, "predictor", lr=config.lr)
     imp_settings = imputer_stage_settings(plugins.classes["imputer"], profile)
-    deviations = {"predictor": deviation(StageSettings.from_spec(spec), settings)}
+    # the profile's own deviation from the reference (an explicit --lr is in training.lr)
+    deviations = {"predictor": deviation(StageSettings.from_spec(spec),
+                                         profile.stage_settings(spec, owner.name, "predictor"))}
     if imp_settings is not None:
         imp_spec = plugins.classes["imputer"].training_spec
         deviations["imputer"] = deviation(StageSettings.from_spec(imp_spec), imp_settings)

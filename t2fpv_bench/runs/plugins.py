@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from t2fpv_bench.api import KINDS, TrainingSpec, plugin_label
 from t2fpv_bench.arrays import has_trainable_parameters, is_torch_module_class
 from t2fpv_bench.jsonio import content_sha256, plain
 from t2fpv_bench.runs.config import RunConfig, RunError
-from t2fpv_bench.training.loop import StageSettings
-from t2fpv_bench.training.profiles import Profile
+
+if TYPE_CHECKING:  # the loop imports torch; the command line's parser must not
+    from t2fpv_bench.training.loop import StageSettings
+    from t2fpv_bench.training.profiles import Profile
 
 _DESCRIPTIONS: dict[type, dict[str, Any]] = {}
 

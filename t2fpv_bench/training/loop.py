@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from t2fpv_bench.api import OPTIMIZERS, Plugin, TrainingSpec
+from t2fpv_bench.api import LR_DECAYS, OPTIMIZERS, Plugin, TrainingSpec
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.training.checkpoint import (
     CHECKPOINT_VERSION,
@@ -45,11 +45,6 @@ class PluginFailure(Exception):
         self.detail = detail
 
 
-#: How the learning rate decays within a stage: ``step`` (the ``lr_schedule`` factors, per
-#: epoch: the reference behaviour) or ``cosine`` (half a cosine from the peak ``lr`` after the
-#: warm-up towards 0 at the end of the stage: step s of T after W warm-up steps gets
-#: 0.5 (1 + cos(pi (s - W) / (T - W)))).
-LR_DECAYS = ("step", "cosine")
 
 
 @dataclass(frozen=True)
@@ -60,7 +55,7 @@ class StageSettings:
     (see :meth:`from_spec`); ``select_from`` is the first epoch eligible for model selection;
     ``selection`` the validation score it selects by (:data:`t2fpv_bench.api.SELECTIONS`).
     ``warmup_steps`` optimiser steps ramp the rate linearly up to ``lr`` (0: none), after which
-    ``lr_decay`` (:data:`LR_DECAYS`) shapes it.
+    ``lr_decay`` (:data:`t2fpv_bench.api.LR_DECAYS`) shapes it.
     """
 
     epochs: int

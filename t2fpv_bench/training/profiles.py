@@ -15,11 +15,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from t2fpv_bench.api import TrainingSpec
+from t2fpv_bench.api import LR_DECAYS, TrainingSpec
 from t2fpv_bench.errors import BenchError
-from t2fpv_bench.training.loop import LR_DECAYS, StageSettings
+
+if TYPE_CHECKING:  # the loop imports torch; the command line's parser must not
+    from t2fpv_bench.training.loop import StageSettings
 
 #: The stages a profile budgets: a trainable imputer's own stage, and the corrector + predictor.
 STAGES = ("imputer", "predictor")
@@ -32,7 +34,7 @@ class ModelBudget:
 
     ``epochs``: epochs of the model's stage; ``lr``: the peak learning rate; ``warmup_steps``:
     optimiser steps of linear warm-up to ``lr``; ``lr_decay``: ``step`` or ``cosine``
-    (:data:`~t2fpv_bench.training.loop.LR_DECAYS`); ``lr_schedule``: the ``(epoch, factor)`` steps
+    (:data:`~t2fpv_bench.api.LR_DECAYS`); ``lr_schedule``: the ``(epoch, factor)`` steps
     of a step decay, in this budget's epochs (None: the reference steps, scaled);
     ``select_from``: the first epoch eligible for model selection (None: the reference epoch,
     scaled).
@@ -105,6 +107,8 @@ class Profile:
         """The settings a ``stage`` (:data:`STAGES`) of plugin ``model`` trains with under this
         profile: the reference ``spec``, scaled to the profile's epochs, with the model's
         settings applied; ``lr`` (a run's explicit learning rate) overrides them all."""
+        from t2fpv_bench.training.loop import StageSettings
+
         if stage not in STAGES:
             raise BenchError(f"unknown stage {stage!r}: expected one of {', '.join(STAGES)}")
         b = self.models.get(model, ModelBudget())
