@@ -21,7 +21,21 @@ from typing import Any, TextIO
 
 from t2fpv_bench.grid.plan import GridError, GridSpec, check_names, plan_grid
 
-__all__ = ["GridError", "GridSpec", "run_grid_spec"]
+__all__ = ["GridError", "GridSpec", "plan_line", "run_grid_spec"]
+
+
+def plan_line(plan: Any, content_hash: str, slots: int) -> str:
+    """The line printed before a grid starts: its size and the task count the status line
+    counts down (imputer stages + fold tasks + one record per cell)."""
+    from t2fpv_bench.tables import plural
+
+    spec = plan.spec
+    return (f"grid: {plural(len(plan.cells), 'cell')} x {plural(len(spec.folds), 'fold')} on "
+            f"dataset {content_hash[:12]}: {plural(plan.num_tasks, 'task')} to run "
+            f"({plural(len(plan.imputer_tasks), 'imputer stage')}, "
+            f"{plural(len(plan.fold_tasks), 'fold task')}, {plural(len(plan.cells), 'record')}"
+            f"), {plural(len(plan.skipped), 'fold')} already finished; "
+            f"{plural(slots, 'task')} at a time")
 
 
 def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = None,
@@ -30,27 +44,25 @@ def run_grid_spec(spec: GridSpec, executor: str = "local", jobs: int | None = No
     """Plan and run the grid ``spec``; return its summary (see
     :func:`~t2fpv_bench.grid.summary.summarize`: ``failures`` lists the failed tasks)."""
     from t2fpv_bench.dataset.cache import open_dataset
-    from t2fpv_bench.grid.executors import make_executor
+    from t2fpv_bench.grid.executors import check_workers, make_executor
     from t2fpv_bench.grid.progress import GridProgress
     from t2fpv_bench.grid.schedule import run_grid
     from t2fpv_bench.grid.summary import summarize
     from t2fpv_bench.raw import cache_root
 
+    check_workers(jobs)  # before the dataset is opened (or built)
     trains = check_names(spec)  # a bad name fails here, before any work
     ds = open_dataset(spec.dataset, spec.raw, workers=jobs or 1, progress=progress)
     cache = str(cache_root().resolve())
     plan = plan_grid(spec, ds.root.resolve(), trains, cache)
-    total = len(plan.imputer_tasks) + len(plan.fold_tasks) + len(plan.cells)
     stream = stream if stream is not None else sys.stderr
+    pool = make_executor(executor, jobs, spec.threads, spec.device, address, gpus_per_task)
     if progress:
-        print(f"grid: {len(plan.cells)} cells x {len(spec.folds)} folds on dataset "
-              f"{ds.content_hash[:12]}: {len(plan.fold_tasks)} fold tasks to run, "
-              f"{len(plan.skipped)} finished, {len(plan.imputer_tasks)} imputer stages",
-              file=stream)
+        print(plan_line(plan, ds.content_hash, pool.slots), file=stream)
         if plan.fold_tasks:
             _print_estimate(plan, ds, jobs, stream)
-    pool = make_executor(executor, jobs, spec.threads, spec.device, address, gpus_per_task)
-    display = GridProgress([c.name for c in plan.cells], total, stream, progress)
+    display = GridProgress([c.name for c in plan.cells], plan.num_tasks, stream, progress,
+                           records=len(plan.cells))
     outcome = run_grid(plan, pool, display, cache)
     pool.close()
     return summarize(plan, outcome)

@@ -18,8 +18,10 @@ from t2fpv_bench.runs.record import FoldRecord
 from t2fpv_bench.runs.stages import (
     check_predictions,
     guarded,
+    train_corrector_alone,
     train_imputer,
     train_predictor,
+    trains_separately,
     val_subset,
 )
 from t2fpv_bench.training.checkpoint import seed_everything
@@ -71,6 +73,13 @@ class FoldRunner:
         predictor = self._to_device(self.plugins.make("predictor"))
         plugins = {"imputer": imputer, "corrector": corrector, "predictor": predictor}
 
+        corrector_stage = None
+        if trains_separately(corrector) and not self.eval_only:  # first, alone, then frozen
+            corrector_stage = train_corrector_alone(
+                self.ds, fold, self.profile, self.seed, imputer, corrector,
+                self.run_dir / "checkpoints" / f"{fold}-corrector.pt", self.fingerprint,
+                self.progress, self.device, freeze=True)
+            seed_everything(self.seed)  # the predictor stage starts the same after a resume
         stage: dict[str, Any] = {"trained": False}
         if self.eval_only:
             if given is not None:
@@ -93,8 +102,11 @@ class FoldRunner:
                      "selection": self.settings.selection, "best_val_score": result.best_score,
                      "best_val_min_ade": result.best_score if by_ade else None,
                      "epochs": result.epoch_log, "train_time_s": result.train_time_s}
+        if corrector_stage is not None:
+            stage["corrector_stage"] = corrector_stage
         if not self.eval_only:
-            stage.update(self._save_weights(fold, plugins, stage.get("best_epoch")))
+            stage.update(self._save_weights(fold, plugins, stage.get("best_epoch"),
+                                            frozen=corrector_stage is not None))
 
         t0 = time.perf_counter()
         test = self.ds.split(fold, "test")
@@ -148,7 +160,8 @@ class FoldRunner:
             best_epoch=stage.get("best_epoch"),
             training=stage,
             imputer_stage=imputer_stage,
-            train_time_s=float(stage.get("train_time_s", 0.0)),
+            train_time_s=float(stage.get("train_time_s", 0.0))
+            + float((corrector_stage or {}).get("train_time_s", 0.0)),
             test_time_s=time.perf_counter() - t0,
             predictions=pred_rel.as_posix(),
             predictions_sha256=sha256_file(self.run_dir / pred_rel),
@@ -156,11 +169,13 @@ class FoldRunner:
         )
         return record, {"fingerprint": self.fingerprint, **record.to_dict()}
 
-    def _save_weights(self, fold: str, plugins: dict[str, Any],
-                      best_epoch: int | None) -> dict[str, Any]:
-        """Write ``weights/<fold>.pt`` (every trained plugin, as tested); return the stage
-        fields that name it (none when nothing was trained)."""
-        trained = {kind: obj for kind, obj in plugins.items() if trainable(obj)}
+    def _save_weights(self, fold: str, plugins: dict[str, Any], best_epoch: int | None,
+                      frozen: bool = False) -> dict[str, Any]:
+        """Write ``weights/<fold>.pt`` (every trained plugin, as tested; ``frozen``: the
+        corrector too, trained separately and frozen); return the stage fields that name it
+        (none when nothing was trained)."""
+        trained = {kind: obj for kind, obj in plugins.items()
+                   if trainable(obj) or (frozen and kind == "corrector")}
         if not trained:
             return {}
         rel = Path("weights") / f"{fold}.pt"

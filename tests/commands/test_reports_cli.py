@@ -51,12 +51,12 @@ def test_submit_verify_and_leaderboard(setup, tiny_ds: Path, capsys) -> None:
     assert "| eth |" in capsys.readouterr().out
     rc = cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--format", "md"])
     out = capsys.readouterr().out
-    assert rc == 0 and "| 1 | cv <b>x</b> | external |" in out.replace("\\|", "|")
+    assert rc == 0 and "| 1 | cv \\<b\\>x\\</b\\> | external |" in out  # escaped, no raw HTML
     assert (tmp / "results" / "leaderboard.html").is_file()
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--json",
                      "--force"]) == 0
-    rows = json.loads(capsys.readouterr().out)["groups"][0]["table"]["rows"]
-    assert len(rows) == 3  # 3 entries; one fold: no paper row beside them
+    group = json.loads(capsys.readouterr().out)["groups"][0]
+    assert len(group["rows"]) == 3 and group["paper_rows"] == []  # one fold: no paper row
     (subs / "broken.json").write_text('{"entry_format": "t2fpv-bench-submission"}')
     assert cli.main(["leaderboard", str(subs), "--out", str(tmp / "results"), "--force"]) == 2
     err = capsys.readouterr().err
