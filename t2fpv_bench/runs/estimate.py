@@ -49,6 +49,26 @@ def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
     return _time(step, STEPS)
 
 
+def fold_seconds(sizes: dict[str, int], max_val_scenes: int | None,
+                 settings: StageSettings | None, step_s: float,
+                 imputer_settings: StageSettings | None, imputer_step_s: float,
+                 infer_s: float) -> float:
+    """Estimated seconds of one fold: every epoch of each trained stage (its train batches,
+    capped by ``max_train_batches``, at ``step_s`` a step, then the validation scenes, capped
+    by ``max_val_scenes``, at ``infer_s`` a scene), then the complete test split.  ``sizes``:
+    scenes per split; a stage whose settings are None does not train."""
+    val_scenes = min(sizes["val"], max_val_scenes or sizes["val"])
+    seconds = sizes["test"] * infer_s
+    for s, per_step in ((settings, step_s), (imputer_settings, imputer_step_s)):
+        if s is None:
+            continue
+        batches = math.ceil(sizes["train"] / s.batch_scenes)
+        if s.max_train_batches is not None:
+            batches = min(batches, s.max_train_batches)
+        seconds += s.epochs * (batches * per_step + val_scenes * infer_s)
+    return seconds
+
+
 def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
                  settings: StageSettings, imputer_settings: StageSettings | None,
                  device: str = "cpu") -> dict[str, Any]:
@@ -65,7 +85,7 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         np.random.set_state(np_state)
         train = ds.split(folds[0], "train")
         tb = train.training_batch()
-        scenes = np.arange(min(32, tb.num_scenes))
+        scenes = np.arange(min(settings.batch_scenes, tb.num_scenes))
         batch = tb.to_torch().select_scenes(scenes)
         imp_step = 0.0
         if trainable(imputer):
@@ -98,23 +118,13 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
             infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
                           1) / max(chunk.num_scenes, 1)
 
-    total = 0.0
     per_fold = {}
     for fold in folds:
-        n_train = ds.split(fold, "train").num_scenes
-        n_val = ds.split(fold, "val").num_scenes
-        n_test = ds.split(fold, "test").num_scenes
-        val_scenes = min(n_val, profile.max_val_scenes or n_val)
-        batches = math.ceil(n_train / settings.batch_scenes)
-        if settings.max_train_batches is not None:
-            batches = min(batches, settings.max_train_batches)
-        seconds = n_test * infer
-        if stage:
-            seconds += settings.epochs * (batches * step + val_scenes * infer)
-        if imputer_settings is not None and imp_step:
-            seconds += imputer_settings.epochs * (batches * imp_step + val_scenes * infer)
-        per_fold[fold] = seconds
-        total += seconds
+        sizes = {split: ds.split(fold, split).num_scenes for split in ("train", "val", "test")}
+        per_fold[fold] = fold_seconds(sizes, profile.max_val_scenes, settings if stage else None,
+                                      step, imputer_settings if imp_step else None, imp_step,
+                                      infer)
+    total = sum(per_fold.values())
     return {"estimated_s": total, "per_fold_s": per_fold, "train_step_s": step,
             "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
@@ -125,18 +135,14 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
 def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
                       settings: StageSettings, device: str, threads: int,
                       progress: bool) -> dict[str, Any]:
-    """:func:`estimate_run` (the imputer stage with the profile's imputer epochs); with
+    """:func:`estimate_run` (the imputer stage with the profile's settings for it); with
     ``progress`` the estimate is printed to stderr, with a hint when a ``paper`` run is long."""
     import sys
 
-    from t2fpv_bench.arrays import is_torch_module_class
+    from t2fpv_bench.runs.plugins import imputer_stage_settings
     from t2fpv_bench.tables import format_duration, plural
 
-    imp = plugins.classes["imputer"]
-    imp_settings = None
-    if imp is not None and is_torch_module_class(imp):
-        imp_settings = StageSettings.from_spec(imp.training_spec, profile.imputer_epochs,
-                                               profile.max_train_batches)
+    imp_settings = imputer_stage_settings(plugins.classes["imputer"], profile)
     est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, device)
     if progress:
         where = f"{device}, {threads} thread{'s' if threads > 1 else ''}"
@@ -154,8 +160,8 @@ def estimate_grid(configs: list[tuple[Any, list[str]]], ds: Any) -> dict[str, An
     :func:`estimate_run` estimates the run (its plugins, profile and stage settings as ``run``
     builds them; runs that differ only in their seed are timed once).  An imputer stage shared
     by several runs is counted in each, so ``estimated_s`` is an upper bound."""
-    from t2fpv_bench.runs.plugins import stage_spec
-    from t2fpv_bench.training.profiles import get_profile
+    from t2fpv_bench.runs.plugins import stage_owner
+    from t2fpv_bench.training.profiles import resolve_profile
 
     timed: dict[str, dict[str, float]] = {}
     total = 0.0
@@ -166,12 +172,11 @@ def estimate_grid(configs: list[tuple[Any, list[str]]], ds: Any) -> dict[str, An
                     *(config.options(k) for k in ("imputer", "corrector", "predictor")),
                     config.profile, config.lr, config.device, list(config.folds)))
         if key not in timed:
-            profile = (config.profile if isinstance(config.profile, Profile)
-                       else get_profile(config.profile))
+            profile = resolve_profile(config.profile)
             plugins = PluginSet.load(config)
-            spec = stage_spec(plugins.make("corrector"), plugins.make("predictor"))
-            settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches,
-                                               lr=config.lr)
+            owner = stage_owner(plugins.make("corrector"), plugins.make("predictor"))
+            settings = profile.stage_settings(type(owner).training_spec, owner.name,
+                                              "predictor", lr=config.lr)
             timed[key] = announce_estimate(plugins, ds, profile, list(config.folds), settings,
                                            config.device, config.threads,
                                            progress=False)["per_fold_s"]

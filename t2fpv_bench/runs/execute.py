@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from t2fpv_bench.api import plugin_label
 from t2fpv_bench.arrays import is_torch_module_class
 from t2fpv_bench.atomic import check_output_dir
 from t2fpv_bench.constants import K
@@ -22,12 +23,18 @@ from t2fpv_bench.runs.config import RunConfig, RunError
 from t2fpv_bench.runs.fold import FoldRunner
 from t2fpv_bench.runs.identity import claim_run_dir
 from t2fpv_bench.runs.lock import run_lock
-from t2fpv_bench.runs.plugins import PluginSet, describe, identity_token, stage_spec
+from t2fpv_bench.runs.plugins import (
+    PluginSet,
+    describe,
+    identity_token,
+    imputer_stage_settings,
+    stage_owner,
+)
 from t2fpv_bench.runs.record import SCHEMA_VERSION, FoldRecord, RunRecord, write_record
 from t2fpv_bench.tables import plural
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
 from t2fpv_bench.training.loop import StageSettings, TrainingFailed
-from t2fpv_bench.training.profiles import Profile, get_profile
+from t2fpv_bench.training.profiles import Profile, deviation, resolve_profile
 from t2fpv_bench.training.provenance import code_version, environment
 from t2fpv_bench.weights import Weights, weights_by_fold
 
@@ -86,8 +93,7 @@ def _plugins(config: RunConfig, given: dict[str, Weights] | None) -> PluginSet:
 
 
 def _profile(config: RunConfig) -> Profile:
-    return config.profile if isinstance(config.profile, Profile) else get_profile(
-        config.profile)
+    return resolve_profile(config.profile)
 
 
 def _name(plugins: PluginSet, profile: Profile, seed: int, eval_only: bool = False) -> str:
@@ -154,18 +160,25 @@ def _run_locked(config: RunConfig, profile: Profile, folds: list[str], plugins: 
 
     seed_everything(config.seed)
     probe = {kind: plugins.make(kind) for kind in ("imputer", "corrector", "predictor")}
-    spec = stage_spec(probe["corrector"], probe["predictor"])
-    settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches,
-                                       lr=config.lr)
+    owner = stage_owner(probe["corrector"], probe["predictor"])
+    spec = type(owner).training_spec
+    settings = profile.stage_settings(spec, owner.name, "predictor", lr=config.lr)
+    imp_settings = imputer_stage_settings(plugins.classes["imputer"], profile)
+    # the profile's own deviation from the reference (an explicit --lr is in training.lr)
+    deviations = {"predictor": deviation(StageSettings.from_spec(spec),
+                                         profile.stage_settings(spec, owner.name, "predictor"))}
+    if imp_settings is not None:
+        imp_spec = plugins.classes["imputer"].training_spec
+        deviations["imputer"] = deviation(StageSettings.from_spec(imp_spec), imp_settings)
     identity = {
         "schema_version": SCHEMA_VERSION,
         "plugins": {kind: describe(type(obj)) if obj is not None else None
                     for kind, obj in probe.items()},
         "plugin_config": {kind: obj.get_config() if obj is not None else None
                           for kind, obj in probe.items()},
-        "profile": profile.to_dict(),
-        "training": {**settings.to_dict(), "k": K, "selection": "best validation min_ade",
-                     "val_scenes": profile.max_val_scenes,
+        "profile": {**profile.to_dict(), "deviation": deviations},
+        "training": {**settings.to_dict(), "k": K, "val_scenes": profile.max_val_scenes,
+                     "declared": spec.to_dict(), "declared_by": plugin_label(owner),
                      # only on eval-only runs, so that other runs keep their fingerprints
                      **({"eval_only": True, "weights": given is not None}
                         if _eval_only(config) else {})},

@@ -26,8 +26,8 @@ from t2fpv_bench.runs.stages import guarded, train_corrector_alone, train_impute
 from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.tables import Table
 from t2fpv_bench.training.checkpoint import configure_torch, seed_everything
-from t2fpv_bench.training.loop import PluginFailure, StageSettings, TrainingFailed
-from t2fpv_bench.training.profiles import Profile, get_profile
+from t2fpv_bench.training.loop import PluginFailure, TrainingFailed
+from t2fpv_bench.training.profiles import Profile, resolve_profile
 
 #: The history-error columns, in table order.
 COLUMNS = ("all", "missing", "before_first", "between", "after_last")
@@ -46,7 +46,7 @@ def evaluate_imputation(
     progress: bool = False,
 ) -> dict[str, Any]:
     """History error of ``imputer`` [+ ``corrector``] on the test split of every fold."""
-    prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    prof = resolve_profile(profile)
     seed = check_seed(seed)
     folds = list(dict.fromkeys(folds or FOLDS))
     bad = [f for f in folds if f not in FOLDS]
@@ -104,10 +104,8 @@ def _estimate(ds: Any, plugins: PluginSet, profile: Profile, folds: list[str], t
     (:func:`~t2fpv_bench.runs.estimate.announce_estimate`, printed with ``progress``)."""
     from t2fpv_bench.runs.estimate import announce_estimate
 
-    corrector = plugins.classes["corrector"]
-    spec = (corrector.training_spec if corrector is not None
-            else plugins.classes["imputer"].training_spec)
-    settings = StageSettings.from_spec(spec, profile.epochs, profile.max_train_batches)
+    owner = plugins.classes["corrector"] or plugins.classes["imputer"]
+    settings = profile.stage_settings(owner.training_spec, owner.name)
     return announce_estimate(plugins, ds, profile, folds, settings, "cpu", threads, progress)
 
 

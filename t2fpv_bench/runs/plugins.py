@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from t2fpv_bench.api import KINDS, TrainingSpec, plugin_label
-from t2fpv_bench.arrays import has_trainable_parameters
+from t2fpv_bench.arrays import has_trainable_parameters, is_torch_module_class
 from t2fpv_bench.jsonio import content_sha256, plain
 from t2fpv_bench.runs.config import RunConfig, RunError
+
+if TYPE_CHECKING:  # the loop imports torch; the command line's parser must not
+    from t2fpv_bench.training.loop import StageSettings
+    from t2fpv_bench.training.profiles import Profile
 
 _DESCRIPTIONS: dict[type, dict[str, Any]] = {}
 
@@ -127,9 +131,19 @@ def trainable(obj: Any) -> bool:
     return has_trainable_parameters(obj)
 
 
+def stage_owner(corrector: Any, predictor: Any) -> Any:
+    """The plugin whose training spec the corrector + predictor stage follows: the
+    predictor, else (a fixed predictor after a trainable corrector) the corrector."""
+    return predictor if trainable(predictor) or corrector is None else corrector
+
+
 def stage_spec(corrector: Any, predictor: Any) -> TrainingSpec:
-    """The training spec of the corrector + predictor stage: the predictor's, else (a fixed
-    predictor after a trainable corrector) the corrector's."""
-    if trainable(predictor) or corrector is None:
-        return type(predictor).training_spec
-    return type(corrector).training_spec
+    """The training spec of the corrector + predictor stage (that of :func:`stage_owner`)."""
+    return type(stage_owner(corrector, predictor)).training_spec
+
+
+def imputer_stage_settings(imputer_cls: type | None, profile: Profile) -> StageSettings | None:
+    """The settings of the imputer's own stage under ``profile`` (None: it does not train)."""
+    if imputer_cls is None or not is_torch_module_class(imputer_cls):
+        return None
+    return profile.stage_settings(imputer_cls.training_spec, imputer_cls.name, "imputer")
