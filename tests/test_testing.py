@@ -421,7 +421,22 @@ def test_stochastic_but_equivariant_predictor_passes_permutation_checks() -> Non
     assert results["scene_independence"].passed, results["scene_independence"].message
 
 
-class WholeBatchGraph(torch.nn.Module, Predictor):
+class _StepPredictor(torch.nn.Module, Predictor):
+    """Constant-step futures from ``_step(history)`` [A, 2], plus seeded noise."""
+
+    def predict(self, batch, history, k=20, seed=0):
+        gen = torch.Generator().manual_seed(seed)
+        z = torch.randn(history.shape[0], k, 1, 2, generator=gen) * self.spread
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, None, :, None]
+        return history[:, -1, None, None] + t * (self._step(history)[:, None, None] + z)
+
+    def loss(self, batch, history):
+        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, :, None]
+        fut = history[:, -1, None] + t * self._step(history)[:, None]
+        return ((fut - batch.gt_fut) ** 2).mean()
+
+
+class WholeBatchGraph(_StepPredictor):
     """Social-STGCNN style, with the bug: one graph over every row of the batch, scene
     boundaries ignored, so a scene's neighbours include the other scenes' pedestrians."""
 
@@ -440,19 +455,8 @@ class WholeBatchGraph(torch.nn.Module, Predictor):
         pooled = adj @ vel / adj.sum(dim=1, keepdim=True)
         return vel + self.social * (pooled - vel)
 
-    def predict(self, batch, history, k=20, seed=0):
-        gen = torch.Generator().manual_seed(seed)
-        z = torch.randn(history.shape[0], k, 1, 2, generator=gen) * self.spread
-        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, None, :, None]
-        return history[:, -1, None, None] + t * (self._step(history)[:, None, None] + z)
 
-    def loss(self, batch, history):
-        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, :, None]
-        fut = history[:, -1, None] + t * self._step(history)[:, None]
-        return ((fut - batch.gt_fut) ** 2).mean()
-
-
-class BatchStatsNorm(torch.nn.Module, Predictor):
+class BatchStatsNorm(_StepPredictor):
     """With the bug: BatchNorm without running statistics normalises by the statistics of the
     batch it is given, at inference too."""
 
@@ -469,17 +473,6 @@ class BatchStatsNorm(torch.nn.Module, Predictor):
     def _step(self, history):
         disp = history[:, 1:] - history[:, :-1]
         return disp[:, -1] + 0.1 * self.head(self.norm(disp.flatten(1)))
-
-    def predict(self, batch, history, k=20, seed=0):
-        gen = torch.Generator().manual_seed(seed)
-        z = torch.randn(history.shape[0], k, 1, 2, generator=gen) * self.spread
-        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, None, :, None]
-        return history[:, -1, None, None] + t * (self._step(history)[:, None, None] + z)
-
-    def loss(self, batch, history):
-        t = torch.arange(1, PRED_LEN + 1, dtype=history.dtype)[None, :, None]
-        fut = history[:, -1, None] + t * self._step(history)[:, None]
-        return ((fut - batch.gt_fut) ** 2).mean()
 
 # Two ways a predictor leaks across scenes that a statistical comparison lets through: their
 # leak (0.3-1.2 m) is within 6 standard errors of 128 samples, yet it is a leak.
