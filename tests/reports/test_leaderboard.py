@@ -23,6 +23,7 @@ from t2fpv_bench.reports.baselines import dataset_family
 from t2fpv_bench.reports.methods import collect_runs, group_methods, method_average
 from t2fpv_bench.reports.protocol import BUDGET_PROFILES, protocol_label
 from t2fpv_bench.reports.submissions import Entry, load_entries, record_entry, write_entry
+from t2fpv_bench.training.profiles import PROFILES
 from tests.reports.support import make_run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -259,7 +260,7 @@ def test_what_the_entries_store_is_shown(subs: Path, tmp_path: Path) -> None:
         assert "2026-01-31T12:00:00+00:00" in text and "9.9.9" in text
         assert "0123456789ab (dirty)" in text and "not recorded" in text  # runs: no date
         assert f"builder {BUILDER_VERSION}, {entries[0].dataset_hash[:12]}" in text
-        assert "profile paper: reference hyperparameters" in text
+        assert f"profile paper: {PROFILES['paper'].description}" in text
     assert lb.meta_link("https://x.org/a?b=1") == "https://x.org/a?b=1"
     for bad in ("javascript:alert(1)", "http://", "https://a b", "data:text/html,x",
                 "ftp://x.org", "https://x.org/\"onmouseover=1", "https:///etc/passwd"):
