@@ -228,8 +228,10 @@ def test_stale_groups_say_so(tmp_path: Path) -> None:
         assert texts[name].count("Stale: dataset of builder 1, no longer built") == 1
     assert json.loads(texts["leaderboard.json"])["groups"][1]["stale"] == groups[1].stale
     committed = [g for g in lb.build_groups(load_entries(REPO / "submissions"))
-                 if any(r.kind == "run" for r in g.rows)]  # the committed runs: builder 1
-    assert committed and all(g.stale and "builder 1," in g.stale for g in committed)
+                 if any(r.kind == "run" for r in g.rows)]
+    old = [g for g in committed if g.dataset_hash.startswith("b0f2a05a")]  # builder 1's runs
+    assert old and all(g.stale and "builder 1," in g.stale for g in old)
+    assert all(g.stale is None for g in committed if g not in old)  # builder 4's runs
 
 
 def test_the_same_predictions_under_two_names_are_flagged() -> None:
