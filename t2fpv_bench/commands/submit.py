@@ -127,7 +127,8 @@ def _verify(args: argparse.Namespace) -> int:
 
     from t2fpv_bench.jsonio import read_json
     from t2fpv_bench.reports.baselines import baseline_predictions
-    from t2fpv_bench.reports.submissions import EntryError, verify_entry
+    from t2fpv_bench.reports.submissions import EntryError
+    from t2fpv_bench.reports.verify import verify_entry
 
     if not args.dataset:
         raise EntryError("submit --verify ENTRY needs --dataset DIR (and --predictions "

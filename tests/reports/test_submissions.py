@@ -30,9 +30,9 @@ from t2fpv_bench.reports.submissions import (
     score_submission,
     slug,
     validate_submission,
-    verify_entry,
     write_entry,
 )
+from t2fpv_bench.reports.verify import verify_entry
 from t2fpv_bench.runs.record import RecordError, read_record
 from t2fpv_bench.training.profiles import PROFILES
 from t2fpv_bench.training.provenance import code_version
