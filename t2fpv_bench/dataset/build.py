@@ -59,6 +59,7 @@ from t2fpv_bench.dataset.format import (
     FORMAT_VERSION,
     MANIFEST,
     SPLIT_ARRAYS,
+    build_environment,
     content_hash,
 )
 from t2fpv_bench.dataset.ladder import PERCEIVED_RUNGS, assemble_rung
@@ -350,6 +351,7 @@ def build_dataset(raw_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             "format_version": FORMAT_VERSION,
             "builder_version": BUILDER_VERSION,
             "package_version": __version__,
+            "environment": build_environment(),
             "source": source,
             "seed": int(seed),
             "params": build_params(source, params, int(tracking_windows), kalman),

@@ -31,8 +31,28 @@ RUNG_ADDS = {
 }
 #: Manifest fields that do not describe the data, so the format-2 content hash leaves them out:
 #: the hash itself, the byte sha256 of the raw files (line endings and spacing; their parsed
-#: values are in ``raw_values``) and the package version that ran the builder.
-UNHASHED_FIELDS = ("content_hash", "raw_files", "package_version")
+#: values are in ``raw_values``), the package version that ran the builder, and the versions of
+#: the numerical libraries it ran with (``environment``: the same data built elsewhere keeps its
+#: hash; data that differ with the libraries differ in ``files``).
+UNHASHED_FIELDS = ("content_hash", "raw_files", "package_version", "environment")
+#: The distributions whose versions a build records in the manifest's ``environment``: the
+#: numerical libraries the builder's output depends on.
+BUILD_LIBRARIES = ("numpy", "scipy", "trimesh", "filterpy", "motmetrics", "pandas")
+
+
+def build_environment() -> dict[str, str]:
+    """The manifest's ``environment``: the Python version and the installed version of each of
+    :data:`BUILD_LIBRARIES` (``"not installed"`` where one is missing)."""
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for name in BUILD_LIBRARIES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 #: Fields every manifest of a format has.
 REQUIRED_FIELDS: dict[int, tuple[str, ...]] = {
     1: ("format_version", "source", "files", "content_hash"),

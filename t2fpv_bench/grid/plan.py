@@ -23,6 +23,7 @@ from t2fpv_bench.jsonio import read_json
 from t2fpv_bench.raw import FOLDS, sha256_file
 from t2fpv_bench.runs import RunConfig, default_run_dir
 from t2fpv_bench.runs.plugins import PluginSet, trainable
+from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.training.profiles import get_profile
 
 #: ``--cofe`` choices and the corrector settings each stands for.
@@ -73,6 +74,11 @@ class GridSpec:
         bad = [f for f in self.folds if f not in FOLDS]
         if bad:
             raise GridError(f"unknown fold {', '.join(bad)}: expected some of {', '.join(FOLDS)}")
+        for seed in self.seeds:  # named as the grid's option, before any planning
+            try:
+                check_seed(seed, "--seeds")
+            except BenchError as exc:
+                raise GridError(str(exc)) from None
         get_profile(self.profile)  # an unknown name fails here, before any planning
 
 

@@ -29,7 +29,7 @@ PALETTE = ("#1f5fa8", "#d9822b", "#2e8b57", "#a8321f", "#6a4c93", "#00838f", "#8
            "#c2185b", "#558b2f", "#5d6d7e")
 
 
-def _plt() -> Any:
+def pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -48,7 +48,7 @@ def plain(text: str) -> str:
 
 def to_svg(fig: Any) -> str:
     """The figure as an ``<svg>`` element (no XML prolog), then closed."""
-    plt = _plt()
+    plt = pyplot()
     buf = io.StringIO()
     fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None}, bbox_inches="tight")
     plt.close(fig)
@@ -61,7 +61,7 @@ def ade_per_fold(methods: Sequence[tuple[str, dict[str, tuple[float, float | Non
     """Grouped bar chart: for every fold of ``folds`` (which may end with an ``Avg`` group),
     one bar per method (``(label, {fold: (mean, std or None)})``), error bars where a std is
     known."""
-    plt = _plt()
+    plt = pyplot()
     n = max(len(methods), 1)
     width = 0.8 / n
     fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(folds) + 0.25 * n * len(folds)), 3.4))
@@ -86,7 +86,7 @@ def ladder_figure(panels: Sequence[tuple[str, dict[str, dict[str, float | None]]
     """The ablation ladder as a matplotlib figure: one panel (a row) per ``(y label, {rung:
     {fold: value or None}})``, in each a group of bars per fold with one bar per rung (ladder order,
     light to dark), the value written over each bar.  Close it with :func:`to_png`."""
-    plt = _plt()
+    plt = pyplot()
     n = max(len(rungs), 1)
     width = 0.8 / n
     fig, axes = plt.subplots(len(panels), 1, squeeze=False, sharex=True,
@@ -115,7 +115,7 @@ def ladder_figure(panels: Sequence[tuple[str, dict[str, dict[str, float | None]]
 
 def to_png(fig: Any, dpi: int = 130) -> bytes:
     """The figure as PNG bytes (no timestamp or software metadata), then closed."""
-    plt = _plt()
+    plt = pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
     plt.close(fig)
@@ -142,7 +142,7 @@ class ScenePanel:
 
 def scene_figure(panels: Sequence[ScenePanel], title: str) -> str:
     """One panel per method, the same axes limits in all of them."""
-    plt = _plt()
+    plt = pyplot()
     n = len(panels)
     cols = min(n, PANELS_PER_ROW)
     nrows = -(-n // cols)

@@ -17,9 +17,8 @@ from t2fpv_bench.training.profiles import PROFILES
 #: The profile of the paper's protocol (the reference training budget).
 PAPER_PROFILE = "paper"
 #: Profiles documented (docs/running.md) as standing in for the paper's budget on a CPU; the one
-#: place to add one.  ``fast`` is the budget profile of issue 16, defined in ``PROFILES`` once it
-#: is measured; a name here that ``PROFILES`` lacks matches nothing, since records and entries
-#: carry known profiles only.
+#: place to add one (``fast``: a quarter of the reference steps or less, checked against
+#: ``paper`` runs in docs/running.md).
 BUDGET_PROFILES: frozenset[str] = frozenset({"fast"})
 #: The profile that only checks that a combination runs.
 SMOKE_PROFILE = "smoke"

@@ -23,6 +23,12 @@ from t2fpv_bench.errors import BenchError
 if TYPE_CHECKING:  # the loop imports torch; the command line's parser must not
     from t2fpv_bench.training.loop import StageSettings
 
+#: The rule a budget profile meets against a ``paper`` run of the same cell and fold (issue 16):
+#: at most this share of the reference's optimiser steps ...
+BUDGET_MAX_STEP_SHARE = 0.25
+#: ... for a test minADE at most this much (relative) above the reference's.
+BUDGET_MAX_EXCESS = 0.03
+
 #: The stages a profile budgets: a trainable imputer's own stage, and the corrector + predictor.
 STAGES = ("imputer", "predictor")
 
@@ -144,6 +150,12 @@ def deviation(reference: StageSettings, actual: StageSettings) -> dict[str, dict
     return {k: {"reference": ref[k], "profile": act[k]} for k in ref if ref[k] != act[k]}
 
 
+#: ``fast``'s peak learning rate per built-in model (25 of the reference's 100 epochs): ten
+#: times the reference's constant rate (SGNet and CoFE 1e-4, VRNN and A-VRNN 1e-5).  In a
+#: corrector + predictor stage the predictor's budget applies; ``cofe``'s is that of CoFE
+#: trained alone (``stage=separate``, ``impute --corrector``).
+FAST_PEAK_LR: dict[str, float] = {"sgnet": 1e-3, "cofe": 1e-3, "vrnn": 1e-4, "avrnn": 1e-4}
+
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
@@ -152,6 +164,22 @@ PROFILES: dict[str, Profile] = {
         max_val_scenes=None,
         imputer_epochs=None,
         description="the reference hyperparameters of every model",
+    ),
+    "fast": Profile(
+        name="fast",
+        epochs=25,
+        max_train_batches=None,
+        max_val_scenes=None,
+        imputer_epochs=12,
+        description="a quarter of the reference optimiser steps or less over the whole train "
+        "split, model selection on the whole val split; the built-in models train with a "
+        "higher peak learning rate, a linear warm-up and a cosine decay (a recorded deviation "
+        "from their reference hyperparameters; chosen from learning curves against `paper`, "
+        "docs/running.md)",
+        models={**{name: ModelBudget(epochs=25, lr=lr, warmup_steps=100, lr_decay="cosine")
+                   for name, lr in FAST_PEAK_LR.items()},
+                # trained alone (its reference: 50 epochs at a constant 1e-3)
+                "egofix": ModelBudget(epochs=12)},
     ),
     "quick": Profile(
         name="quick",

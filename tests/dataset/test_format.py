@@ -25,15 +25,37 @@ def test_content_hash_is_the_documented_canonical_json() -> None:
 
 def test_built_manifest_hash_follows_the_doc(tiny_ds: Path) -> None:
     # docs/dataset-format.md (format 2): the canonical JSON of the manifest without
-    # content_hash, raw_files and package_version
+    # content_hash, raw_files, package_version and environment
     manifest = json.loads((tiny_ds / MANIFEST).read_text())
     assert manifest["format_version"] == 2
     covered = {k: v for k, v in manifest.items()
-               if k not in ("content_hash", "raw_files", "package_version")}
+               if k not in ("content_hash", "raw_files", "package_version", "environment")}
     assert {"source", "seed", "params", "raw_values", "files", "stats"} <= set(covered)
     text = json.dumps(covered, sort_keys=True, separators=(",", ":"))
     assert manifest["content_hash"] == hashlib.sha256(text.encode()).hexdigest()
     assert Dataset.open(tiny_ds).content_hash == manifest["content_hash"]
+
+
+def test_manifest_records_the_libraries_it_was_built_with_outside_the_hash(
+        tiny_ds: Path, tmp_path: Path) -> None:
+    # catches: the environment left out of the manifest (a hash that differs between machines
+    # could not be traced to a library), or hashed (the same data built with another scipy
+    # release would get another identity, and editing the record would break the dataset)
+    import platform
+
+    import numpy
+    import scipy
+
+    manifest = json.loads((tiny_ds / MANIFEST).read_text())
+    env = manifest["environment"]
+    assert env["python"] == platform.python_version()
+    assert (env["numpy"], env["scipy"]) == (numpy.__version__, scipy.__version__)
+    assert {"trimesh", "filterpy"} <= set(env)
+    root = tmp_path / "ds"
+    shutil.copytree(tiny_ds, root)
+    manifest["environment"] = {"python": "3.0", "numpy": "0.1"}
+    (root / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    assert Dataset.open(root).content_hash == Dataset.open(tiny_ds).content_hash
 
 
 def test_manifest_whose_content_hash_does_not_match_is_refused(tiny_ds: Path, tmp_path: Path,

@@ -78,6 +78,8 @@ def test_trainable_imputers_are_found():
 @pytest.mark.parametrize(("kw", "needle"), [
     ({"cofe": "maybe"}, "--cofe"), ({"folds": ["mars"]}, "unknown fold mars"),
     ({"seeds": []}, "at least one of --seeds"),
+    # a negative seed named as the grid's option (not the runner's --seed), before planning
+    ({"seeds": [1, -1]}, r"^--seeds -1: expected an integer from 0"),
     ({"cofe_mode": "e2e", "cofe_options": {"mode": "faithful"}}, "contradicts"),
     ({"cofe": "off", "cofe_options": {"replace": "all"}}, "--cofe off")])
 def test_spec_errors(kw, needle):

@@ -64,3 +64,62 @@ def test_curves_command_writes_the_same_png_and_refuses_bad_input(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no run.json" in err[0]
     assert not (tmp_path / "n.png").exists()
+
+
+def _finished(root: Path, name: str, steps_per_epoch: int, epochs: int, test: float) -> Path:
+    run = root / name
+    write_json_atomic({"fingerprint": "f", "profile": {"name": "x"}, "training": TRAINING},
+                      run / "run.json")
+    log = [_entry(e, 1.0, 1.0, steps=e * steps_per_epoch) for e in range(1, epochs + 1)]
+    write_json_atomic({"fold": "univ", "best_epoch": epochs, "test": {"min_ade": test},
+                       "training": {"epochs": log}}, run / "folds" / "univ.json")
+    return run
+
+
+def test_curves_reference_applies_the_budget_rule(tmp_path, capsys) -> None:
+    # catches: the steps share inverted (reference / candidate), the excess measured from the
+    # candidate instead of the reference, a strict bound where the rule says "at most" (25 %
+    # of the steps and +3 % exactly pass), the steps of the best epoch used instead of all the
+    # steps spent, a bad --reference accepted after the figure was written
+    ref = _finished(tmp_path, "paper", 40, 100, 1.0)        # 4,000 steps, test 1.000
+    ok = _finished(tmp_path, "edge", 40, 25, 1.03)          # 25 %, +3 %: meets the rule
+    long = _finished(tmp_path, "long", 41, 25, 1.0)         # 25.6 % of the steps
+    worse = _finished(tmp_path, "worse", 10, 20, 1.031)     # 5 %, +3.1 %
+    out = tmp_path / "c.png"
+    argv = ["curves", str(ref), str(ok), str(long), str(worse), "--out", str(out),
+            "--reference", str(ref), "--json"]
+    assert cli.main(argv) == 0
+    table = json.loads(capsys.readouterr().out)["table"]
+    rows = {r[0]: r[-3:] for r in table["rows"]}
+    assert rows == {"paper": ["-", "-", "-"], "edge": ["25.0%", "+3.0%", "yes"],
+                    "long": ["25.6%", "+0.0%", "no"], "worse": ["5.0%", "+3.1%", "no"]}
+    bad = tmp_path / "d.png"
+    assert cli.main(["curves", str(ok), "--out", str(bad), "--reference", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "--reference nope: not among the runs" in err and err.count("\n") == 1
+    assert not bad.exists()
+
+
+def test_curves_read_a_result_record_as_committed(tmp_path, capsys) -> None:
+    # catches: records refused (the committed paper run could not be the reference on a clean
+    # checkout), the record's run name lost, a fold's test minADE taken from another fold
+    rec = {"run": "linear-none-x-paper-seed1", "training": TRAINING, "profile": {"name": "paper"},
+           "folds": {"univ": {"best_epoch": 2, "test": {"min_ade": 1.0},
+                              "training": {"epochs": [_entry(1, 2.0, 1.2, steps=40),
+                                                      _entry(2, 1.0, 1.1, steps=80)]}},
+                     "zara1": {"best_epoch": 1, "test": {"min_ade": 0.5},
+                               "training": {"epochs": [_entry(1, 2.0, 0.9, steps=90)]}}}}
+    path = tmp_path / "paper.json"
+    write_json_atomic(rec, path)
+    cand = _finished(tmp_path, "cand", 20, 1, 1.02)
+    univ, zara1 = collect_curves([path])
+    assert (univ["run"], univ["fold"], univ["test_min_ade"], zara1["test_min_ade"]) == \
+        ("linear-none-x-paper-seed1", "univ", 1.0, 0.5)
+    assert cli.main(["curves", str(path), str(cand), "--out", str(tmp_path / "c.png"),
+                     "--reference", str(path), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["table"]["rows"]
+    assert [r[-3:] for r in rows if r[0] == "cand"] == [["25.0%", "+2.0%", "yes"]]
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    assert cli.main(["curves", str(tmp_path / "bad.json"), "--out",
+                     str(tmp_path / "e.png")]) == 2
+    assert "not a run's result record" in capsys.readouterr().err

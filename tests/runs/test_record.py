@@ -59,6 +59,9 @@ def test_a_bad_record_is_refused_naming_the_field(record, tmp_path: Path) -> Non
     del bad["dataset"]["content_hash"]
     with pytest.raises(RecordError, match="field dataset: 'content_hash' is a required"):
         validate_record(bad, "x")
+    # a seed no run can have (the runner refuses it) is no record either
+    with pytest.raises(RecordError, match="field seed: -1 is less than the minimum of 0"):
+        validate_record({**rec, "seed": -1}, "x")
     path.write_text(json.dumps({**rec, "schema_version": 9}))
     with pytest.raises(RecordError, match="schema_version is 9, expected one of 1, 2"):
         read_record(path)

@@ -92,6 +92,53 @@ def test_unknown_profile_names_are_refused_by_the_library_and_grid_apis() -> Non
         with pytest.raises(BenchError) as exc:
             make()
         line = str(exc.value)
-        assert "\n" not in line and "'papr'" in line and "paper, quick, smoke" in line
+        assert "\n" not in line and "'papr'" in line and "paper, fast, quick, smoke" in line
     with pytest.raises(BenchError, match="unknown profile"):
         get_profile(None)  # type: ignore[arg-type]
+
+
+def _trainable_builtins() -> dict[str, tuple[type, str]]:
+    """Every built-in plugin that trains: name -> (class, the stage its own budget is for:
+    ``imputer`` for imputers, else ``predictor``)."""
+    from t2fpv_bench.arrays import is_torch_module_class
+    from t2fpv_bench.registry import available, load_plugin
+
+    out = {}
+    for kind in ("imputer", "corrector", "predictor"):
+        for name in available(kind):
+            cls = load_plugin(kind, name)
+            if cls.__module__.startswith("t2fpv_bench.") and is_torch_module_class(cls):
+                out[name] = (cls, "imputer" if kind == "imputer" else "predictor")
+    return out
+
+
+def test_fast_trains_every_builtin_on_at_most_a_quarter_of_its_reference_steps() -> None:
+    # catches: a built-in model left out of fast's models (it would fall back to the profile's
+    # 25 epochs: half of a 50-epoch reference such as egofix's), a budget above 25 %, a batch
+    # size or batch cap that changes the steps per epoch, a model trained at its reference
+    # settings (no recorded deviation) under a name that claims a budget
+    fast = PROFILES["fast"]
+    builtins = _trainable_builtins()
+    assert {"sgnet", "vrnn", "avrnn", "cofe", "naomi", "egofix"} <= set(builtins)
+    assert fast.max_train_batches is None and fast.max_test_scenes is None
+    for name, (cls, stage) in builtins.items():
+        spec = cls.training_spec
+        s = fast.stage_settings(spec, name, stage)
+        ref = StageSettings.from_spec(spec)
+        assert s.batch_scenes == ref.batch_scenes and s.max_train_batches is None, name
+        assert s.epochs * 4 <= ref.epochs, f"{name}: {s.epochs} of {ref.epochs} epochs"
+        assert deviation(ref, s), name
+    assert "fast" in __import__("t2fpv_bench.reports.protocol",
+                                fromlist=["BUDGET_PROFILES"]).BUDGET_PROFILES
+
+
+def test_fast_predictors_train_at_ten_times_the_reference_rate_with_warmup_and_cosine() -> None:
+    # catches: the peak rate taken from the wrong model (VRNN's 1e-5 given SGNet's 1e-3), a
+    # dropped warm-up, the step decay kept instead of the cosine
+    fast = PROFILES["fast"]
+    for name, (cls, stage) in _trainable_builtins().items():
+        if stage != "predictor" or name == "egofix":
+            continue
+        s = fast.stage_settings(cls.training_spec, name, stage)
+        assert s.lr == pytest.approx(10 * cls.training_spec.lr), name
+        assert (s.epochs, s.warmup_steps, s.lr_decay) == (25, 100, "cosine"), name
