@@ -32,6 +32,7 @@ COMMAND_MODULES = (
     "predict",
     "evaluate",
     "impute",
+    "impute_compare",
     "ablate",
     "run",
     "curves",

@@ -4,7 +4,9 @@
   the K samples) and minFDE_K (final-step L2 error, minimum over K taken independently).
 * :func:`summarize`: pooled means over every agent of a split (ego included, not per scene),
   medians, ego and detections separately, and slices by the fraction of missing history points.
-* :func:`history_error`: mean displacement between an imputed and the ground-truth history.
+* :func:`history_error`: mean displacement between an imputed and the ground-truth history
+  (from :func:`history_distances` per point and :func:`history_positions`, the place of each
+  missing point in its row).
 * :func:`fold_average`: the plain mean of per-fold values.
 
 Everything is vectorised and works in chunks of agents, so memory stays bounded for large splits.
@@ -22,8 +24,9 @@ from t2fpv_bench.arrays import to_numpy
 from t2fpv_bench.constants import OBS_LEN, PRED_LEN, K
 from t2fpv_bench.errors import BenchError
 
-__all__ = ["K", "SLICES", "MetricInputError", "fold_average", "history_error", "min_ade_fde",
-           "missing_fraction", "summarize"]
+__all__ = ["HISTORY_KEYS", "POSITIONS", "K", "SLICES", "MetricInputError", "fold_average",
+           "history_distances", "history_error", "history_positions", "min_ade_fde",
+           "missing_fraction", "summarize", "summarize_history"]
 
 #: Missing-history slices: (label, lower bound exclusive, upper bound inclusive); the first slice
 #: is "no missing point" (fraction exactly 0).
@@ -137,6 +140,60 @@ def summarize(
     return out
 
 
+#: Where a history point lies in its row (:func:`history_positions` gives the index): an
+#: observed point, or a missing one before the first valid point (extrapolated backwards),
+#: between two valid points (inside a gap) or after the last one (extrapolated forwards).
+POSITIONS = ("observed", "before_first", "between", "after_last")
+#: The keys of :func:`history_error`: every point, the missing points, and the missing points by
+#: position.
+HISTORY_KEYS = ("all", "missing", *POSITIONS[1:])
+
+
+def history_positions(valid: np.ndarray) -> np.ndarray:
+    """The position of every history point, [A, 8] int8 indices into :data:`POSITIONS`, from
+    ``valid`` [A, 8]: 0 where valid, else 1 (before the row's first valid point), 2 (between
+    valid points) or 3 (after its last valid point; also every point of a row with none)."""
+    valid = np.asarray(valid, dtype=bool)
+    seen_before = np.cumsum(valid, axis=1) > 0  # a valid point at or before this step
+    seen_after = np.cumsum(valid[:, ::-1], axis=1)[:, ::-1] > 0  # ... at or after it
+    pos = np.full(valid.shape, 3, dtype=np.int8)
+    pos[seen_after & ~seen_before] = 1
+    pos[seen_after & seen_before] = 2
+    pos[valid] = 0
+    return pos
+
+
+def history_distances(history: np.ndarray, gt_hist: np.ndarray) -> np.ndarray:
+    """Euclidean distance of every point of ``history`` to ``gt_hist`` (both [A, 8, 2], world
+    metres): [A, 8] float64.  NaN or Inf in ``history`` raises :class:`MetricInputError`."""
+    history = to_numpy(history).astype(np.float64, copy=False)
+    gt_hist = np.asarray(gt_hist, dtype=np.float64)
+    expected = (gt_hist.shape[0], OBS_LEN, 2)
+    if history.shape != expected or gt_hist.shape != expected:
+        raise MetricInputError(
+            f"history_error got history {tuple(history.shape)}, gt_hist {tuple(gt_hist.shape)}; "
+            f"expected {expected}, {expected}"
+        )
+    _check_finite(history, "history", 0)
+    return np.sqrt(((history - gt_hist) ** 2).sum(axis=-1))
+
+
+def summarize_history(dist: np.ndarray, position: np.ndarray) -> dict[str, float | None]:
+    """The :func:`history_error` dict of per-point distances ``dist`` [A, 8] and their
+    positions ``position`` [A, 8] (:func:`history_positions`): the mean over every point
+    (``all``), over the missing ones (``missing``, position > 0) and over each position of
+    :data:`POSITIONS` but ``observed``; a mean over no point is ``None``."""
+    dist = np.asarray(dist, dtype=np.float64)
+    position = np.asarray(position)
+    if position.shape != dist.shape:
+        raise MetricInputError(f"history positions have shape {tuple(position.shape)}, "
+                               f"expected {tuple(dist.shape)}")
+    out = {"all": _mean(dist.ravel()), "missing": _mean(dist[position > 0])}
+    for code, name in enumerate(POSITIONS[1:], start=1):
+        out[name] = _mean(dist[position == code])
+    return out
+
+
 def history_error(
     history: np.ndarray, gt_hist: np.ndarray, valid: np.ndarray
 ) -> dict[str, float | None]:
@@ -145,30 +202,20 @@ def history_error(
     ``all`` averages over every point, ``missing`` over the points where ``valid`` [A, 8] is
     False only (``None`` when there is none).  Over detection rows, ``all`` is the reference's
     "Det MSE" (a mean distance, not squared).  The missing points are also split by where they
-    lie in their row: ``before_first`` (before the first valid point: extrapolated backwards),
-    ``between`` (inside a gap), ``after_last`` (after the last valid point: extrapolated
-    forwards); a row without any valid point counts as ``after_last``.
+    lie in their row (:func:`history_positions`): ``before_first`` (before the first valid
+    point: extrapolated backwards), ``between`` (inside a gap), ``after_last`` (after the last
+    valid point: extrapolated forwards); a row without any valid point counts as
+    ``after_last``.
     """
-    history = to_numpy(history).astype(np.float64, copy=False)
-    gt_hist = np.asarray(gt_hist, dtype=np.float64)
     valid = np.asarray(valid, dtype=bool)
-    a = gt_hist.shape[0]
-    expected = (a, OBS_LEN, 2)
-    if history.shape != expected or gt_hist.shape != expected or valid.shape != expected[:2]:
+    a = np.shape(gt_hist)[0]
+    if valid.shape != (a, OBS_LEN):
         raise MetricInputError(
-            f"history_error got history {tuple(history.shape)}, gt_hist {tuple(gt_hist.shape)}, "
-            f"valid {tuple(valid.shape)}; expected {expected}, {expected}, {expected[:2]}"
+            f"history_error got history {tuple(np.shape(history))}, gt_hist "
+            f"{tuple(np.shape(gt_hist))}, valid {tuple(valid.shape)}; expected "
+            f"{(a, OBS_LEN, 2)}, {(a, OBS_LEN, 2)}, {(a, OBS_LEN)}"
         )
-    _check_finite(history, "history", 0)
-    dist = np.sqrt(((history - gt_hist) ** 2).sum(axis=-1))
-    seen_before = np.cumsum(valid, axis=1) > 0  # a valid point at or before this step
-    seen_after = np.cumsum(valid[:, ::-1], axis=1)[:, ::-1] > 0  # ... at or after it
-    missing = ~valid
-    return {"all": _mean(dist.ravel()), "missing": _mean(dist[missing]),
-            "before_first": _mean(dist[missing & ~seen_before & seen_after]),
-            "between": _mean(dist[missing & seen_before & seen_after]),
-            "after_last": _mean(dist[missing & ~seen_after])}
-
+    return summarize_history(history_distances(history, gt_hist), history_positions(valid))
 
 
 def detection_history_error(history: np.ndarray, gt_hist: np.ndarray, valid: np.ndarray,
@@ -179,6 +226,7 @@ def detection_history_error(history: np.ndarray, gt_hist: np.ndarray, valid: np.
     det = ~np.asarray(is_ego, dtype=bool)
     return history_error(to_numpy(history)[det], np.asarray(gt_hist)[det],
                          np.asarray(valid)[det])
+
 
 def fold_average(per_fold: Mapping[str, Any]) -> Any:
     """Average per-fold results: the plain mean of the fold values.

@@ -171,3 +171,18 @@ def test_history_error_splits_missing_points_by_position() -> None:
     assert out["between"] == pytest.approx(2.0)
     assert out["after_last"] == pytest.approx((4 + 6 + 8 * np.sqrt(200)) / 10)
     assert history_error(hist, gt, np.ones((3, 8), bool))["between"] is None
+
+
+def test_history_positions_and_their_summary() -> None:
+    # bugs: a point between two observed ones classed as extrapolated (or the reverse); the
+    # summary of per-point distances not the one history_error gives
+    from t2fpv_bench.metrics import history_distances, history_positions, summarize_history
+
+    valid = np.array([[0, 1, 0, 0, 1, 0, 1, 0], [0] * 8, [1] * 8], dtype=bool)
+    assert history_positions(valid).tolist() == [[1, 0, 2, 2, 0, 2, 0, 3], [3] * 8, [0] * 8]
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(3, 8, 2))
+    hist = gt + rng.normal(size=(3, 8, 2))
+    dist = history_distances(hist, gt)
+    assert dist[0, 2] == pytest.approx(np.linalg.norm(hist[0, 2] - gt[0, 2]))
+    assert summarize_history(dist, history_positions(valid)) == history_error(hist, gt, valid)

@@ -4,12 +4,18 @@ A trainable imputer (NAOMI) is trained per fold under --profile as in `run`'s im
 and cached; a trainable corrector is trained on its own loss alone.  The table shows the error
 (m) of the final history against the GT history over detection rows: all points, missing
 points, and the missing points before the first, between, and after the last detection.
+
+--out DIR keeps every finished fold in DIR (run.json, folds/<fold>.json) with the per-point
+errors its numbers average (errors/<fold>.npz: the detection rows' agent ids, point positions,
+distances and resampling clusters), for `t2fpv-bench impute-compare`; a fold this
+configuration already finished there is kept, not redone, and other folds may be added later.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from t2fpv_bench.commands import (
     add_folds_argument,
@@ -34,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="training budget of trainable plugins (default paper)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="impute directory: keep each fold there with its per-point errors "
+                   "(for impute-compare); default: write nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_output_arguments(p)
     p.set_defaults(func=run)
@@ -47,9 +56,14 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate_imputation(
         Dataset.open(args.dataset), args.imputer, args.corrector,
         *plugin_options(args, ("imputer", "corrector")).values(), args.folds, args.profile,
-        args.seed, args.threads, progress=not args.no_progress)
+        args.seed, args.threads, progress=not args.no_progress, out=args.out)
+    if result["kept_folds"]:
+        print(f"kept fold {', '.join(result['kept_folds'])} of {args.out} (finished there by "
+              "this configuration before)", file=sys.stderr)
     if args.json:
         print(json.dumps(result, sort_keys=True, allow_nan=False, default=str))
     else:
         print(imputation_table(result).render(args.format))
+    if args.out is not None:
+        print(f"per-point errors: {args.out}/errors/", file=sys.stderr)
     return 0

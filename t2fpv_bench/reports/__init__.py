@@ -8,6 +8,8 @@ files and the dataset) and never imports the training code.
 * :mod:`~t2fpv_bench.reports.leaderboard`: entries grouped, ranked and written to ``results/``;
 * :mod:`~t2fpv_bench.reports.report`: the HTML report of one or more runs;
 * :mod:`~t2fpv_bench.reports.agents`: per-agent errors and the paired bootstrap;
+* :mod:`~t2fpv_bench.reports.impute_compare`: two impute directories compared (the paired
+  change in missing-point history error, with clustered intervals);
 * :mod:`~t2fpv_bench.reports.figures`: inline SVG figures;
 * :mod:`~t2fpv_bench.reports.paper`: the paper's published numbers.
 """

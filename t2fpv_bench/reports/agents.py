@@ -14,6 +14,8 @@ widths of each choice).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,6 +165,60 @@ def read_histories(run: Any, fold: str, num_agents: int) -> dict[str, np.ndarray
     return arrays
 
 
+def cluster_sums(values: np.ndarray, cluster: np.ndarray) -> np.ndarray:
+    """Per-cluster sums [Q, C] of ``values`` [Q, A] (Q quantities over A rows) by
+    ``cluster`` [A]: any integer ids, made dense in sorted order (C distinct ids; dense ids
+    from 0 keep their order)."""
+    values = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    cluster = np.asarray(cluster, dtype=np.int64)
+    if cluster.shape != values.shape[1:]:
+        raise ValueError(f"{values.shape[1]} rows but {cluster.size} clusters")
+    ids, dense = np.unique(cluster, return_inverse=True)
+    return np.stack([np.bincount(dense.reshape(-1), weights=row, minlength=ids.size)
+                     for row in values])
+
+
+def cluster_draws(rng: np.random.Generator, n_clusters: int, samples: int = BOOTSTRAP_SAMPLES,
+                  chunk: int = 50) -> Iterator[tuple[slice, np.ndarray]]:
+    """The bootstrap's draws of clusters with replacement, ``chunk`` draws at a time: for each
+    chunk, the slice of the draws it holds and the drawn cluster ids [n, n_clusters]."""
+    for lo in range(0, samples, chunk):
+        hi = min(lo + chunk, samples)
+        yield slice(lo, hi), rng.integers(0, n_clusters, size=(hi - lo, n_clusters))
+
+
+def resampled_sums(sums: np.ndarray, rng: np.random.Generator,
+                   samples: int = BOOTSTRAP_SAMPLES, chunk: int = 50) -> np.ndarray:
+    """[samples, Q]: for every bootstrap draw of the C clusters with replacement
+    (:func:`cluster_draws`), the sums of each quantity over the drawn clusters, from the
+    per-cluster sums ``sums`` [Q, C] (:func:`cluster_sums`).  Every quantity sees the same
+    draws, so differences and ratios of them stay paired."""
+    sums = np.asarray(sums, dtype=np.float64)
+    out = np.empty((samples, sums.shape[0]))
+    for part, idx in cluster_draws(rng, sums.shape[1], samples, chunk):
+        for q, row in enumerate(sums):  # one [n, C] gather at a time: bounded memory
+            out[part, q] = row[idx].sum(axis=1)
+    return out
+
+
+def percentile_interval(draws: np.ndarray, level: float = LEVEL) -> tuple[float, float] | None:
+    """The percentile interval of coverage ``level`` of bootstrap ``draws`` [N] (NaN draws,
+    statistics undefined on a draw, left out); None when every draw is NaN."""
+    draws = np.asarray(draws, dtype=np.float64)
+    draws = draws[~np.isnan(draws)]
+    if not draws.size:
+        return None
+    tail = 100 * (1 - level) / 2
+    lo, hi = np.percentile(draws, [tail, 100 - tail])
+    return float(lo), float(hi)
+
+
+def check_level(level: float) -> None:
+    """Refuse an interval level outside (0, 1)."""
+    if not 0 < level < 1:
+        raise ValueError(f"interval level {level} must lie in (0, 1)")
+
+
 def bootstrap_mean(diffs: dict[str, tuple[np.ndarray, np.ndarray]],
                    samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
                    level: float = LEVEL, unit: str = DEFAULT_CLUSTER,
@@ -180,42 +236,39 @@ def bootstrap_mean(diffs: dict[str, tuple[np.ndarray, np.ndarray]],
     Returns ``{"folds": {fold: {mean, lo, hi, agents, clusters, seeds}}, "average": {mean, lo,
     hi} | None, "samples", "level", "unit"}``.
     """
-    if not 0 < level < 1:
-        raise ValueError(f"interval level {level} must lie in (0, 1)")
+    check_level(level)
     rng = np.random.default_rng(seed)
-    tail = 100 * (1 - level) / 2
     boots: dict[str, np.ndarray] = {}
     out: dict[str, Any] = {"folds": {}, "average": None, "samples": samples, "level": level,
                            "unit": unit}
     for fold, (d, cluster) in diffs.items():
         d = np.atleast_2d(np.asarray(d, dtype=np.float64))
-        cluster = np.asarray(cluster, dtype=np.int64)
         n_seeds, n_rows = d.shape
-        if cluster.shape != (n_rows,):
-            raise ValueError(f"fold {fold}: {n_rows} differences but {cluster.size} clusters")
-        n_cl = int(cluster.max()) + 1 if cluster.size else 0
-        sums = np.stack([np.bincount(cluster, weights=row, minlength=n_cl) for row in d])
-        counts = np.bincount(cluster, minlength=n_cl).astype(np.float64)
+        if np.shape(cluster) != (n_rows,):
+            raise ValueError(f"fold {fold}: {n_rows} differences but {np.size(cluster)} "
+                             "clusters")
+        per = cluster_sums(np.vstack([d, np.ones(n_rows)]), cluster)
+        sums, counts = per[:-1], per[-1]
+        n_cl = counts.size
         b = np.empty(samples)
-        for lo in range(0, samples, chunk):
-            hi = min(lo + chunk, samples)
-            idx = rng.integers(0, n_cl, size=(hi - lo, n_cl))
+        for part, idx in cluster_draws(rng, n_cl, samples, chunk):
+            n = idx.shape[0]
             if n_seeds > 1:
-                pick = rng.integers(0, n_seeds, size=(hi - lo, n_seeds))
+                pick = rng.integers(0, n_seeds, size=(n, n_seeds))
                 per_cluster = sums[pick].sum(axis=1)  # [n, C]: summed over the drawn seeds
             else:
-                per_cluster = np.broadcast_to(sums[0], (hi - lo, n_cl))
-            b[lo:hi] = np.take_along_axis(per_cluster, idx, axis=1).sum(axis=1) / (
+                per_cluster = np.broadcast_to(sums[0], (n, n_cl))
+            b[part] = np.take_along_axis(per_cluster, idx, axis=1).sum(axis=1) / (
                 n_seeds * counts[idx].sum(axis=1))
         boots[fold] = b
-        ci = np.percentile(b, [tail, 100 - tail])
-        out["folds"][fold] = {"mean": float(d.mean()), "lo": float(ci[0]), "hi": float(ci[1]),
+        lo, hi = percentile_interval(b, level) or (math.nan, math.nan)
+        out["folds"][fold] = {"mean": float(d.mean()), "lo": lo, "hi": hi,
                               "agents": int(n_rows), "clusters": n_cl, "seeds": int(n_seeds)}
     if len(boots) > 1:
-        avg = np.mean(np.stack(list(boots.values())), axis=0)
-        ci = np.percentile(avg, [tail, 100 - tail])
+        lo, hi = percentile_interval(np.mean(np.stack(list(boots.values())), axis=0),
+                                     level) or (math.nan, math.nan)
         out["average"] = {"mean": float(np.mean([v["mean"] for v in out["folds"].values()])),
-                          "lo": float(ci[0]), "hi": float(ci[1])}
+                          "lo": lo, "hi": hi}
     return out
 
 

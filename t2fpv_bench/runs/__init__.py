@@ -5,7 +5,9 @@
 * :mod:`~t2fpv_bench.runs.stages`: the imputer stage (cached) and the predictor stage;
 * :mod:`~t2fpv_bench.runs.fold`: one fold, trained and tested;
 * :mod:`~t2fpv_bench.runs.record`: :class:`RunRecord` / :class:`FoldRecord` and their schema;
-* :mod:`~t2fpv_bench.runs.execute`: :func:`run`, which resumes what an earlier call left.
+* :mod:`~t2fpv_bench.runs.execute`: :func:`run`, which resumes what an earlier call left;
+* :mod:`~t2fpv_bench.runs.imputation`: ``impute``, imputer [+ corrector] without a predictor,
+  and :mod:`~t2fpv_bench.runs.impute_dir`, the directory it keeps its per-point errors in.
 """
 
 from typing import Any

@@ -86,3 +86,80 @@ def test_impute_prints_its_estimated_time_as_run_does(tiny_ds, capsys) -> None:
     cap = capsys.readouterr()
     assert rc == 0 and "estimated time" not in cap.err
     assert json.loads(cap.out)["estimate"] is None
+
+
+def test_out_keeps_the_per_point_errors_it_averaged(tiny_ds, tmp_path, capsys) -> None:
+    # bugs: per-point errors, positions, ids or clusters of other rows than the numbers
+    # printed (ego rows kept, rows misaligned); a finished fold redone; another configuration
+    # mixed into the directory
+    import os
+
+    from t2fpv_bench.metrics import history_distances, history_positions, summarize_history
+    from t2fpv_bench.reports.agents import CLUSTERS, row_clusters
+    from t2fpv_bench.runs.impute_dir import read_impute_run
+
+    out = tmp_path / "linear"
+    args = ("--imputer", "linear", "--dataset", str(tiny_ds), "--out", str(out), "--json")
+    rc, text = _impute(capsys, *args, "--folds", "eth", "hotel")
+    assert rc == 0
+    result = json.loads(text)
+    run = read_impute_run(out)
+    assert list(run.folds) == ["eth", "hotel"] and result["kept_folds"] == []
+    for fold in ("eth", "hotel"):
+        sd = Dataset.open(tiny_ds).split(fold, "test")
+        det = ~sd.arrays["is_ego"]
+        errors = run.errors(fold)
+        for key, value in sd.agent_keys().items():
+            np.testing.assert_array_equal(errors[key], value[det])
+        np.testing.assert_array_equal(errors["position"],
+                                      history_positions(sd.arrays["valid"][det]))
+        hist = impute_history(sd, LinearImputer())
+        np.testing.assert_allclose(errors["final"],
+                                   history_distances(hist[det], sd.arrays["gt_hist"][det]))
+        for unit in CLUSTERS:
+            np.testing.assert_array_equal(errors[unit], row_clusters(sd)[unit][det])
+        assert summarize_history(errors["final"], errors["position"]) == result["folds"][fold][
+            "final"]
+        assert result["folds"][fold]["errors"] == f"errors/{fold}.npz"
+    stamp = os.stat(out / "errors" / "eth.npz").st_mtime_ns
+    rc, text = _impute(capsys, *args, "--folds", "eth", "zara1")
+    again = json.loads(text)
+    assert rc == 0 and again["kept_folds"] == ["eth"] and list(again["folds"]) == ["eth", "zara1"]
+    assert again["folds"]["eth"]["final"] == result["folds"]["eth"]["final"]
+    assert os.stat(out / "errors" / "eth.npz").st_mtime_ns == stamp
+    assert list(read_impute_run(out).folds) == ["eth", "hotel", "zara1"]
+    rc = cli.main(["impute", "--imputer", "smooth", "--dataset", str(tiny_ds), "--out", str(out),
+                   "--folds", "eth", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "holds a run with different settings" in err[0]
+
+
+def test_impute_compare_pairs_two_impute_directories(tiny_ds, tmp_path, capsys) -> None:
+    # bugs: the comparison reads other numbers than those impute printed; --interval-unit
+    # not reaching the bootstrap
+    results = {}
+    for name in ("linear", "smooth"):
+        rc, text = _impute(capsys, "--imputer", name, "--dataset", str(tiny_ds), "--out",
+                           str(tmp_path / name), "--folds", "eth", "hotel", "--json")
+        assert rc == 0
+        results[name] = json.loads(text)
+    rc = cli.main(["impute-compare", str(tmp_path / "linear"), str(tmp_path / "smooth"),
+                   "--interval-unit", "pedestrian", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["unit"] == "pedestrian" and list(out["folds"]) == ["eth", "hotel"]
+    for fold in ("eth", "hotel"):
+        sd = Dataset.open(tiny_ds).split(fold, "test")
+        a = sd.arrays
+        rows = ~a["is_ego"] & ~a["valid"].all(axis=1)  # detection rows with a missing point
+        pedestrians = np.unique(np.stack([a["file_index"][rows], a["agent_id"][rows]]), axis=1)
+        missing = out["folds"][fold]["parts"]["missing"]
+        assert out["folds"][fold]["clusters"] == pedestrians.shape[1]
+        assert missing["a"] == pytest.approx(results["linear"]["folds"][fold]["final"]["missing"])
+        assert missing["b"] == pytest.approx(results["smooth"]["folds"][fold]["final"]["missing"])
+        assert missing["change"]["lo"] <= missing["change"]["mean"] <= missing["change"]["hi"]
+    avg = out["average"]["parts"]["missing"]
+    assert avg["a"] == pytest.approx(results["linear"]["average"]["final"]["missing"])
+    rc = cli.main(["impute-compare", str(tmp_path / "linear"), str(tmp_path / "smooth")])
+    text = capsys.readouterr().out
+    assert rc == 0 and "B = smooth" in text and "A = linear" in text and "between" in text
