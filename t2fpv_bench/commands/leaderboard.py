@@ -7,8 +7,11 @@ entries on the same dataset, profile and folds; the others form groups of their 
 page says why.  Every entry is validated against its schema first; one bad entry stops the run,
 naming the file and field.  An --out directory that already holds files is replaced only with
 --force (so a DIR without entries never replaces a leaderboard by accident either).  The
-ranking is also printed (--format; --format csv prints exactly leaderboard.csv, --format json
-and --json exactly leaderboard.json's content).
+ranking is also printed, with each group's comparison with the paper where it has one
+(complete 5-fold rows of the paper's protocol or a budget profile: Kendall's tau-b against
+Table III and the paper's orderings, docs/evaluation.md "The comparison with the paper");
+--format csv prints exactly leaderboard.csv, --format json and --json exactly
+leaderboard.json's content.
 """
 
 from __future__ import annotations
@@ -39,11 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Handle ``leaderboard``."""
     from t2fpv_bench.reports.leaderboard import (
+        comparison,
         leaderboard_data,
+        no_comparison,
         ranking_table,
         render_outputs,
         write_leaderboard,
     )
+    from t2fpv_bench.reports.orderings import comparison_tables
     from t2fpv_bench.reports.submissions import load_entries
 
     entries = load_entries(args.submissions)  # a bad entry is named before --out is looked at
@@ -63,6 +69,10 @@ def run(args: argparse.Namespace) -> int:
         table = ranking_table(g)
         if g.differs:
             table.notes.append(f"group {i}, not ranked with group 1: " + "; ".join(g.differs))
+        if (note := no_comparison(g)) is not None:
+            table.notes.append(note)
         parts.append(table.render(args.format))
+        comp = comparison(g)
+        parts += [t.render(args.format) for t in comparison_tables(comp)] if comp else []
     print("\n\n".join(parts) if parts else "no entries")
     return 0

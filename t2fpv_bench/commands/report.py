@@ -8,9 +8,10 @@ interval (resampling 8 s time blocks of test windows and the paired seeds; --int
 trajectory figures of test scenes (--scene FOLD:INDEX, repeatable; default: one chosen scene)
 and the dataset card.  The page loads nothing from the network and runs no script.
 Every table of the page is printed too (--format text|md|csv|tex|json): the summary, the
-Table III layout and its per-fold detail, the CoFE effect, means/medians/miss rate, ego vs
-detections, the missing-history slices and the history error; --json prints them as one
-object with the CoFE intervals' numbers.
+Table III layout and its per-fold detail, the CoFE effect, the comparison with the paper (for
+the paper's protocol or a budget profile, complete 5-fold runs), means/medians/miss rate, ego
+vs detections, the missing-history slices and the history error; --json prints them as one
+object with the CoFE intervals' numbers and the comparison's.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json or args.format == "json":
         print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
                           "cofe_effect": ctx["cofe_data"],
+                          "comparison": ctx["comparison_data"],
                           "tables": [t.to_dict() for t in ctx["tables"]]},
                          sort_keys=True, allow_nan=False))
     else:

@@ -9,5 +9,7 @@ files and the dataset) and never imports the training code.
 * :mod:`~t2fpv_bench.reports.report`: the HTML report of one or more runs;
 * :mod:`~t2fpv_bench.reports.agents`: per-agent errors and the paired bootstrap;
 * :mod:`~t2fpv_bench.reports.figures`: inline SVG figures;
-* :mod:`~t2fpv_bench.reports.paper`: the paper's published numbers.
+* :mod:`~t2fpv_bench.reports.paper`: the paper's published numbers;
+* :mod:`~t2fpv_bench.reports.orderings`: how our 5-fold results compare with the paper's
+  (rank agreement with Table III, the paper's orderings).
 """

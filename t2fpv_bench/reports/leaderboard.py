@@ -40,7 +40,15 @@ from t2fpv_bench.errors import OutputError, os_error_line
 from t2fpv_bench.jsonio import dumps
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.html import HtmlTable, render
-from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_III, paper_cell
+from t2fpv_bench.reports.orderings import (
+    Candidate,
+    Measured,
+    compare,
+    compared,
+    comparison_note,
+    comparison_tables,
+)
+from t2fpv_bench.reports.paper import PAPER_TABLE_III, cell_name, faithful_cell, table5_variant
 from t2fpv_bench.reports.protocol import UNTRAINED_PROFILE, profile_rank, protocol_label
 from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings, plugin_label
 from t2fpv_bench.reports.table3 import Cell, table3_layout
@@ -65,6 +73,7 @@ class Row:
     min_fde: float
     ade_std: float | None
     cell: tuple[str, str, bool] | None = None
+    fde_std: float | None = None
     rank: int = 0
     label: str = ""
     flags: list[str] = field(default_factory=list)
@@ -250,18 +259,25 @@ def _pool(entries: list[Entry], complete: bool = True) -> Row:
     folds = {f: (float(np.mean([e.folds[f]["min_ade"] for e in entries])),
                  float(np.mean([e.folds[f]["min_fde"] for e in entries])))
              for f in first.fold_set}
-    per_seed = [float(np.mean([e.folds[f]["min_ade"] for f in first.fold_set]))
-                for e in entries]
+    per_seed = {k: [float(np.mean([e.folds[f][k] for f in first.fold_set])) for e in entries]
+                for k in ("min_ade", "min_fde")}
+    std = {k: float(np.std(v, ddof=1)) if len(v) > 1 else None for k, v in per_seed.items()}
     cell = None
-    if complete and first.kind == "run" and first.plugins is not None and not any(
-            first.plugin_options.get(k) for k in ("imputer", "corrector", "predictor")):
-        cell = paper_cell(first.plugins)
+    if complete and first.kind == "run" and first.plugins is not None:
+        cell = faithful_cell(run_fields(first))
     return Row(
         name=first.name, kind=first.kind, entries=sorted(
             entries, key=lambda e: (e.seed is None, e.seed)), folds=folds,
         min_ade=float(np.mean([v[0] for v in folds.values()])),
         min_fde=float(np.mean([v[1] for v in folds.values()])),
-        ade_std=float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else None, cell=cell)
+        ade_std=std["min_ade"], fde_std=std["min_fde"], cell=cell)
+
+
+def run_fields(e: Entry) -> dict[str, Any]:
+    """The record fields of a run entry that say which paper method it is (``plugins``,
+    ``plugin_options``), for :func:`~t2fpv_bench.reports.paper.faithful_cell` and
+    :func:`~t2fpv_bench.reports.paper.table5_variant`."""
+    return {"plugins": e.plugins or {}, "plugin_options": e.plugin_options or {}}
 
 
 def ranking_table(group: Group, wide: bool = False) -> Table:
@@ -287,7 +303,7 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
         if r.cell is not None:
             pade, pfde = PAPER_TABLE_III[r.cell]
             shown = (pade, pfde) if wide else (f"{pade:.2f}", f"{pfde:.2f}")  # as printed
-            table.add(None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
+            table.add(None, f"{cell_name(r.cell)} (paper, Table III)", "paper",
                       "paper's number", "-", *[None] * len(fold_cols), *shown, None,
                       "paper", "T2FPV-ETH")
         table.notes += [f"{r.name}: {flag}" for flag in r.flags]
@@ -304,11 +320,6 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
     if group.stale:
         table.notes.append(group.stale)
     return table
-
-
-def _cell_name(cell: tuple[str, str, bool]) -> str:
-    pred, imp, cofe = cell
-    return f"{DISPLAY[imp]}{' + CoFE' if cofe else ''} + {DISPLAY[pred]}"
 
 
 def table3(group: Group) -> tuple[Table, list[int]] | None:
@@ -332,6 +343,31 @@ def table3(group: Group) -> tuple[Table, list[int]] | None:
     if not cells:
         return None
     return table3_layout(cells, f"Table III layout: minADE/minFDE; {group.title}")
+
+
+def comparison(group: Group) -> dict[str, Any] | None:
+    """How the group's runs compare with the paper
+    (:func:`~t2fpv_bench.reports.orderings.compare`: rank agreement with Table III, the
+    paper's orderings); None unless the group holds complete 5-fold rows of the paper's
+    protocol or of a budget profile.  The leaderboard holds records only, not the predictions
+    files, so CoFE's differences are unpaired."""
+    if not compared(group.profile, group.folds):
+        return None
+    return compare(group.profile, [
+        Candidate(run_fields(r.entries[0]), Measured(r.name, r.min_ade, r.min_fde, r.ade_std,
+                                                     r.fde_std, tuple(r.seeds)), group.folds)
+        for r in group.rows if r.kind == "run" and r.entries[0].plugins is not None])
+
+
+def no_comparison(group: Group) -> str | None:
+    """Why a group holding runs of the paper's cells gets no comparison (None otherwise)."""
+    if compared(group.profile, group.folds):
+        return None
+    if not any(r.kind == "run" and r.entries[0].plugins is not None and (
+            faithful_cell(run_fields(r.entries[0])) or table5_variant(run_fields(r.entries[0])))
+               for r in group.rows):
+        return None
+    return comparison_note(group.profile, group.folds)
 
 
 def meta_link(value: str) -> str | None:
@@ -383,8 +419,9 @@ def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
     staleness, profile and its definition, label, folds, what sets it apart), its ranked
     ``rows`` (each with its ``seeds`` and ``entries`` as lists, per-fold and average numbers,
     label and flags), apart from them the ``paper_rows`` (the paper's Table III number beside
-    the row of rank ``beside_rank``) and the unranked ``references``, and what the entries
-    store."""
+    the row of rank ``beside_rank``) and the unranked ``references``, what the entries
+    store, and the ``comparison`` with the paper (:func:`comparison`, or None with a
+    ``comparison_note`` saying why where the group has runs of the paper's cells)."""
     def row(r: Row) -> dict[str, Any]:
         return {"rank": r.rank or None, "entry": r.name, "kind": r.kind, "label": r.label,
                 "seeds": r.seeds, "entries": [e.path.name for e in r.entries],
@@ -398,7 +435,7 @@ def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
         for r in g.rows:
             if r.cell is not None:
                 pade, pfde = PAPER_TABLE_III[r.cell]
-                paper.append({"beside_rank": r.rank, "entry": f"{_cell_name(r.cell)} (paper, "
+                paper.append({"beside_rank": r.rank, "entry": f"{cell_name(r.cell)} (paper, "
                               "Table III)", "min_ade": pade, "min_fde": pfde,
                               "folds": list(FOLDS)})
         out.append({"title": g.title, "dataset_hash": g.dataset_hash,
@@ -408,7 +445,8 @@ def leaderboard_data(groups: list[Group]) -> dict[str, Any]:
                     "folds": list(g.folds), "differs": g.differs,
                     "rows": [row(r) for r in g.rows], "paper_rows": paper,
                     "references": [row(r) for r in g.references],
-                    "stored": stored_table(g).to_dict()})
+                    "stored": stored_table(g).to_dict(), "comparison": comparison(g),
+                    "comparison_note": no_comparison(g)})
     return {"generated_by": f"t2fpv-bench {__version__}", "groups": out}
 
 
@@ -438,6 +476,12 @@ def render_outputs(groups: list[Group], source: str) -> dict[str, str]:
         if t3 is not None:
             md.append(t3[0].markdown() + "\n")
             tex += ["", t3[0].latex()]
+        comp = comparison(g)
+        if comp is not None:
+            md.append("### Comparison with the paper\n")
+            md += [t.markdown() + "\n" for t in comparison_tables(comp)]
+        elif (note := no_comparison(g)) is not None:
+            md.append(md_escape(note[0].upper() + note[1:] + ".") + "\n")
     if len(tex) == 1:
         tex.append("% no run entry to lay out")
     html = render("leaderboard.html", groups=[_group_context(g, i) for i, g in
@@ -466,7 +510,7 @@ def _csv_all(groups: list[Group]) -> str:
                       g.builder_version, " ".join(g.folds))
             if r.cell is not None:
                 pade, pfde = PAPER_TABLE_III[r.cell]
-                table.add(i, None, f"{_cell_name(r.cell)} (paper, Table III)", "paper",
+                table.add(i, None, f"{cell_name(r.cell)} (paper, Table III)", "paper",
                           "paper's number", "", *[None] * (2 * len(FOLDS)), pade, pfde, None,
                           "paper", "T2FPV-ETH", None, " ".join(FOLDS))
         for r in g.references:
@@ -486,6 +530,7 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
     best = {(j, c) for j, r in enumerate(table.rows) if r[0] == 1
             for c in range(len(table.columns))}
     t3 = table3(g)
+    comp = comparison(g)
     st = stored_table(g)
     stored = [{"entry": row[0], "cells": [st.cell(v, thousands=False) for v in row[1:-1]],
                "meta": [{"key": k, "value": v, "href": meta_link(v)}
@@ -498,7 +543,11 @@ def _group_context(g: Group, i: int) -> dict[str, Any]:
             "paper_rows": sorted(paper_rows),
             "stored": stored, "stored_columns": list(st.columns), "stored_notes": st.notes,
             "table3": HtmlTable(t3[0], id=f"table3-{i + 1}", paper_rows=t3[1]).context()
-            if t3 else None}
+            if t3 else None,
+            "comparison": None if comp is None else [
+                HtmlTable(t, id=f"compare-{i + 1}-{j + 1}").context()
+                for j, t in enumerate(comparison_tables(comp))],
+            "comparison_note": no_comparison(g)}
 
 
 def write_leaderboard(entries: list[Entry], out: str | Path, source: str = "submissions/",

@@ -6,7 +6,9 @@ renders ``report.html``.  Runs of one method (same plugins, configuration, optio
 over several seeds are pooled: mean ± standard deviation over seeds.
 
 Sections: the paper's Table III layout; the CoFE effect as a paired difference over the same
-test agents with a bootstrap 95 % interval; ego against detections; results by missing-history
+test agents with a bootstrap 95 % interval; the comparison with the paper (rank agreement with
+Table III and the paper's orderings, :mod:`~t2fpv_bench.reports.orderings`, for the profiles
+whose complete 5-fold runs count); ego against detections; results by missing-history
 slice; the history error before and after correction; medians and the miss rate at 2 m; the
 dataset card beside the paper's Tables II and IV; provenance; figures (minADE per fold per
 method, trajectories of chosen test scenes).  Everything per agent (miss rate, the bootstrap,
@@ -36,6 +38,15 @@ from t2fpv_bench.reports.methods import (
     group_methods,
     method_average,
 )
+from t2fpv_bench.reports.orderings import (
+    Candidate,
+    Measured,
+    compare,
+    compared,
+    comparison_note,
+    comparison_tables,
+)
+from t2fpv_bench.reports.paper import faithful_cell, table5_variant
 from t2fpv_bench.reports.sections import (
     AgentCache,
     card_tables,
@@ -121,6 +132,42 @@ def scene_panels(methods: list[Method], dataset: Any, fold: str, index: int,
     return panels, list(dict.fromkeys(notes))
 
 
+def comparisons(methods: list[Method], cofe_data: list[dict[str, Any]]
+                ) -> tuple[list[dict[str, Any]], list[str]]:
+    """The comparison with the paper (:func:`~t2fpv_bench.reports.orderings.compare`) of every
+    profile whose complete 5-fold methods count, CoFE's differences paired where ``cofe_data``
+    (:func:`~t2fpv_bench.reports.sections.cofe_effect`'s) holds the pair of those two cells;
+    and a note for each other profile with runs of the paper's cells."""
+    out, notes = [], []
+    for profile in dict.fromkeys(m.profile for m in methods):
+        ms = [m for m in methods if m.profile == profile]
+        if not compared(profile):
+            if any(faithful_cell(m.runs[0].record) or table5_variant(m.runs[0].record)
+                   for m in ms):
+                notes.append(f"profile {profile}: {comparison_note(profile)}")
+            continue
+        candidates = []
+        for m in ms:
+            ade, fde = method_average(m, _test("min_ade")), method_average(m, _test("min_fde"))
+            if ade[0] is not None and fde[0] is not None:
+                candidates.append(Candidate(m.runs[0].record, Measured(
+                    m.label, ade[0], fde[0], ade[1], fde[1], tuple(m.seeds)),
+                    tuple(m.common_folds)))
+        by_key = {m.key: m for m in ms}
+        paired = {}
+        for item in cofe_data:
+            pair = [by_key.get(item["without"]), by_key.get(item["with"])]
+            if None in pair:
+                continue
+            off, on = (faithful_cell(m.runs[0].record) for m in pair)
+            if off and on and off[:2] == on[:2] and not off[2] and on[2]:
+                paired[off[:2]] = item
+        result = compare(profile, candidates, paired)
+        if result is not None:
+            out.append(result)
+    return out, notes
+
+
 def run_status_warnings(runs: list[Run]) -> list[str]:
     """One line per run whose record is not ``complete``: a ``running`` record whose process is
     gone was killed, and a ``failed`` one stopped; either way only its finished folds are
@@ -185,6 +232,8 @@ def build_report(paths: list[str | Path], dataset: Any = None,
     else:
         warnings.append("no --dataset: the miss rate, the CoFE bootstrap, the trajectory "
                         "figures and the dataset card need it")
+    compared_, comparison_notes = comparisons(methods, cofe_data)
+    compare_t = [t for c in compared_ for t in comparison_tables(c)]
     layout = table3_layout_tables(methods)
     per_fold = table3_tables(methods)
     tables = {"ego": ego_table(methods), "slices": slices_table(methods),
@@ -201,13 +250,17 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "table3": [t.context() for t in layout],
         "table3_folds": [t.context() for t in per_fold],
         "cofe": HtmlTable(cofe_t, id="cofe").context() if cofe_t.rows else None,
+        "comparison": [HtmlTable(t, id=f"compare-{i + 1}").context()
+                       for i, t in enumerate(compare_t)],
+        "comparison_notes": comparison_notes,
         **{k: HtmlTable(t, id=k).context() for k, t in tables.items()},
         "card": None,
         "figures": figs,
         "summary": summary_table(methods),
         "cofe_data": cofe_data,
+        "comparison_data": compared_,
         "tables": [summary_table(methods), *(t.table for t in layout),
-                   *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []),
+                   *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []), *compare_t,
                    tables["errors"], tables["ego"], tables["slices"], tables["history"]],
         "configs": [{"run": r.record["run"], "json": json.dumps(
             {k: r.record[k] for k in ("plugins", "plugin_config", "plugin_options", "profile",
@@ -231,5 +284,6 @@ def write_report(paths: list[str | Path], out: str | Path, dataset: Any = None,
     """Build the report and write it to ``out`` atomically; return the context."""
     ctx = build_report(paths, dataset, scenes, title, unit)
     write_page(out, render("report.html", **{k: v for k, v in ctx.items()
-                                            if k not in ("summary", "cofe_data", "tables")}))
+                                            if k not in ("summary", "cofe_data", "tables",
+                                                         "comparison_data")}))
     return ctx

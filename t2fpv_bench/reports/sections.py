@@ -296,7 +296,9 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
     test agents and the same seeds, with a bootstrap interval (coverage
     :data:`~t2fpv_bench.reports.agents.LEVEL`) that resamples clusters of test rows (``unit``,
     one of :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
-    ``agents``)."""
+    ``agents``).  Each item of the data names the pair: ``predictor``, ``imputer``,
+    ``corrector`` (the label of the one with), ``profile``, the methods' keys ``without`` and
+    ``with``, and the paired ``seeds``."""
     t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
               title="CoFE effect: minADE with minus without CoFE (m), mean "
               f"[{level_label()} interval]")
@@ -323,7 +325,8 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
             cells += [_interval(boot["folds"].get(f)) for f in FOLDS]
             cells.append(_interval(boot["average"]))
             data.append({"predictor": without.predictor, "imputer": without.imputer,
-                         "profile": without.profile, "seeds": seeds, **boot})
+                         "corrector": with_.corrector, "profile": without.profile,
+                         "without": without.key, "with": with_.key, "seeds": seeds, **boot})
         else:
             means = {f: float(np.mean(v[0])) for f, v in diffs.items()}
             cells += [f"{means[f]:+.3f}" if f in means else "-" for f in FOLDS]

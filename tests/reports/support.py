@@ -1,6 +1,7 @@
 """Run records and predictions files made directly on the tiny dataset (no training), with
 errors the tests control: prediction sample 0 is the GT future plus a per-agent offset of
-``err`` metres (other samples further off), so per-agent minADE is known.  Holds no tests."""
+``err`` metres (other samples further off), so per-agent minADE is known; and leaderboard
+entry views of the paper's cells with hand-set numbers (no file at all).  Holds no tests."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import numpy as np
 from t2fpv_bench.dataset import Dataset
 from t2fpv_bench.metrics import history_error, min_ade_fde, missing_fraction, summarize
 from t2fpv_bench.predictions import write_predictions
-from t2fpv_bench.raw import sha256_file
+from t2fpv_bench.raw import FOLDS, sha256_file
+from t2fpv_bench.reports.paper import PAPER_TABLE_III
+from t2fpv_bench.reports.submissions import Entry
 from t2fpv_bench.runs.record import FoldRecord, RunRecord, write_record
 from t2fpv_bench.training.profiles import PROFILES
 
@@ -43,15 +46,18 @@ def make_predictions(split: Any, err: np.ndarray, seed: int) -> np.ndarray:
 def make_run(root: Path, ds_path: Path, imputer: str = "linear", predictor: str = "vrnn",
              corrector: str | None = None, seed: int = 1, folds: tuple[str, ...] = ("eth",),
              base: float = 1.0, profile: str = "quick", predictor_name: str | None = None,
-             predictor_distribution: str = "t2fpv-bench", lr: float = 1e-5) -> Path:
+             predictor_distribution: str = "t2fpv-bench", lr: float = 1e-5,
+             corrector_options: dict[str, Any] | None = None) -> Path:
     """Write a complete run directory; per-agent error ``base`` (+0.2 on detections, -0.3
     with a corrector, + a seeded jitter of up to 0.05) on every agent.  The record carries the
-    runner's definition of ``profile`` and the training setting ``lr`` (another lr: another
-    directory name)."""
+    runner's definition of ``profile``, the training setting ``lr`` (another lr: another
+    directory name) and the ``corrector_options`` (in the directory name too)."""
     ds = Dataset.open(ds_path)
     name = f"{imputer}-{corrector or 'none'}-{predictor_name or predictor}-{profile}-seed{seed}"
     if lr != 1e-5:
         name += f"-lr{lr:g}"
+    for k, v in sorted((corrector_options or {}).items()):
+        name += f"-{k}-{v}"
     run_dir = root / name
     results: dict[str, FoldRecord] = {}
     for fold in folds:
@@ -89,7 +95,40 @@ def make_run(root: Path, ds_path: Path, imputer: str = "linear", predictor: str 
         code={"package_version": "0.1.0", "git_commit": "abc123", "git_dirty": False},
         environment={"python": "3.11", "torch": "2", "numpy": "2", "device": "cpu",
                      "threads": 1}, folds_requested=list(folds),
-        plugin_options={"imputer": {}, "corrector": {}, "predictor": {}})
+        plugin_options={"imputer": {}, "corrector": dict(corrector_options or {}),
+                        "predictor": {}})
     record.set_folds(results, "complete")
     write_record(record, run_dir / "result.json")
     return run_dir
+
+
+def cell_entry(pred: str, imp: str, cofe: bool, ade: float | dict[str, float],
+               fde: float | None = None, seed: int = 1, profile: str = "paper",
+               folds: tuple[str, ...] = FOLDS, options: dict | None = None,
+               lr: str = "") -> Entry:
+    """The leaderboard's view of a run entry of one cell (``predictor``, ``imputer``, with or
+    without the built-in CoFE and its ``options``) with hand-set numbers: minADE ``ade`` on
+    every fold (or per fold), minFDE ``fde`` (default twice the minADE); ``lr`` another
+    training setting (another method)."""
+    per = ade if isinstance(ade, dict) else dict.fromkeys(folds, ade)
+    tag = f"{profile}-{pred}-{imp}-{cofe}-{sorted((options or {}).items())}-{lr}"
+    return Entry(
+        name=f"{imp}{' + cofe' if cofe else ''} + {pred}", kind="run",
+        path=Path(f"{tag}-{seed}.json"), method=f"run:{tag}", seed=seed, profile=profile,
+        dataset_hash="a" * 64, dataset_source="sim",
+        folds={f: {"min_ade": per[f], "min_fde": 2 * per[f] if fde is None else fde}
+               for f in folds},
+        plugins={"imputer": plugin(imp, "imputer"),
+                 "corrector": plugin("cofe", "corrector") if cofe else None,
+                 "predictor": plugin(pred, "predictor")},
+        plugin_options={"imputer": {}, "corrector": dict(options or {}), "predictor": {}},
+        predictions_sha256={"all": f"{tag}-{seed}"}, builder_version=4,
+        settings={"training.lr": lr} if lr else {})
+
+
+def paper_like_entries(shift: float = 0.1, skip: tuple[str, ...] = (),
+                       **kw: Any) -> list[Entry]:
+    """One :func:`cell_entry` per Table III cell (but the predictors in ``skip``), at the
+    paper's numbers plus ``shift``."""
+    return [cell_entry(p, i, c, v[0] + shift, v[1] + shift, **kw)
+            for (p, i, c), v in PAPER_TABLE_III.items() if p not in skip]

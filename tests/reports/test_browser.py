@@ -1,6 +1,7 @@
 """A generated report and leaderboard opened in a real headless browser (Debian's chromium
 driven by Playwright): tables and figures render, the console stays clean, injected markup is
-inert, and the pages fit: no horizontal scroll at 1400 px with a 5-fold group, and at 400 px
+inert, and the pages fit: no horizontal scroll at 1400 px with a 5-fold group (and its
+comparison with the paper), and at 400 px
 every table scrolls in a box of its own while figures keep their natural size (readable text)
 in theirs.  Screenshots go to ``$T2FPV_BENCH_SCREENSHOTS`` when set (else the test's tmp dir).
 
@@ -21,7 +22,7 @@ from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.leaderboard import write_leaderboard
 from t2fpv_bench.reports.report import write_report
 from t2fpv_bench.reports.submissions import load_entries, record_entry, write_entry
-from tests.reports.support import make_run
+from tests.reports.support import cell_entry, make_run, paper_like_entries
 
 #: A name that would run script in the page if it were not escaped.
 EVIL = "<img src=x onerror=\"document.title='pwned'\"><script>window.pwned=1</script>"
@@ -172,3 +173,23 @@ def test_the_committed_leaderboard_fits_at_1400(browser, tmp_path: Path) -> None
     for box in wide["boxes"]:
         if box["table"]:
             assert box["scroll"] <= box["client"] + 1, box
+
+
+def test_the_comparison_with_the_paper_fits_at_1400(browser, tmp_path: Path) -> None:
+    # every Table III cell over two seeds and CoFE's Table V variants: the widest comparison
+    entries = [*paper_like_entries(seed=1), *paper_like_entries(shift=0.12, seed=2),
+               cell_entry("sgnet", "linear", True, 1.0, options={"replace": "all"}),
+               cell_entry("sgnet", "linear", True, 1.2, options={"stage": "separate"}),
+               cell_entry("sgnet", "linear", True, 1.3, options={"stage": "separate",
+                                                                "replace": "all"})]
+    write_leaderboard(entries, tmp_path / "results")
+    page, problems = _open(browser, tmp_path / "results" / "leaderboard.html",
+                           "comparison-1400.png")
+    assert page.locator("[id^=compare-1-]").count() == 6
+    boxes = page.evaluate("""() => [...document.querySelectorAll('.scroll')]
+        .filter(b => b.querySelector('table[id^=compare-]'))
+        .map(b => ({client: b.clientWidth, scroll: b.scrollWidth}))""")
+    page.close()
+    assert problems == [] and len(boxes) == 6
+    for box in boxes:  # (the Table III layout with three variant columns is wider)
+        assert box["scroll"] <= box["client"] + 1, box

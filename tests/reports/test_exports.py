@@ -82,7 +82,8 @@ def test_html_escapes_names_and_the_group_title(results: Path) -> None:
         "index": 1, "title": title, "differs": [title], "stale": None, "profile": "p",
         "table": {"id": "g", "title": "", "columns": [], "num": [], "rows": [], "notes": [],
                   "paper_rows": []}, "paper_rows": [], "table3": None, "stored": [],
-        "stored_columns": [], "stored_notes": []}],
+        "stored_columns": [], "stored_notes": [], "comparison": None,
+        "comparison_note": None}],
         source="subs", version="0", outputs=["x"])
     assert title not in page and "Group 1: &lt;b id=&#34;t&#34;&gt;stale&lt;/b&gt;" in page
 
