@@ -11,5 +11,7 @@ files and the dataset) and never imports the training code.
 * :mod:`~t2fpv_bench.reports.impute_compare`: two impute directories compared (the paired
   change in missing-point history error, with clustered intervals);
 * :mod:`~t2fpv_bench.reports.figures`: inline SVG figures;
-* :mod:`~t2fpv_bench.reports.paper`: the paper's published numbers.
+* :mod:`~t2fpv_bench.reports.paper`: the paper's published numbers;
+* :mod:`~t2fpv_bench.reports.orderings`: how our 5-fold results compare with the paper's
+  (rank agreement with Table III, the paper's orderings).
 """
