@@ -1,7 +1,7 @@
 """`t2fpv-bench submit`: add a leaderboard entry to submissions/, or verify one.
 
   t2fpv-bench submit PRED.npz --dataset DIR --name NAME [--meta KEY=VALUE ...]
-                     [--profile paper|quick|smoke|custom --budget TEXT]
+                     [--profile paper|fast|quick|smoke|custom --budget TEXT]
       scores the predictions file against the dataset's test split (the harness takes the
       minimum over K = 20 itself) and writes a small entry with the file's sha256 into
       submissions/ (the predictions file itself stays out of git); ranked under the runner's

@@ -53,6 +53,7 @@ from t2fpv_bench.reports.protocol import UNTRAINED_PROFILE, profile_rank, protoc
 from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings, plugin_label
 from t2fpv_bench.reports.table3 import Cell, table3_layout
 from t2fpv_bench.tables import Table, md_escape
+from t2fpv_bench.training.profiles import views_agree
 
 #: Files :func:`write_leaderboard` writes.
 OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard.json",
@@ -135,10 +136,11 @@ def build_groups(entries: list[Entry]) -> list[Group]:
     members: dict[tuple[str, str, tuple[str, ...]], list[Entry]] = {}
     for e in trained:
         key = _group_key(e)
-        groups.setdefault(key, Group(e.dataset_hash, e.dataset_source, e.profile, e.fold_set,
-                                     builder_version=e.builder_version,
-                                     profile_definition=e.profile_definition))
+        group = groups.setdefault(key, Group(e.dataset_hash, e.dataset_source, e.profile,
+                                             e.fold_set, builder_version=e.builder_version,
+                                             profile_definition=e.profile_definition))
         members.setdefault(key, []).append(e)
+        _add_models(group, e.profile_definition)
     for b in baselines:  # every group of the baseline's dataset, over the group's folds
         hits = [k for k in groups if k[0] == b.dataset_hash and set(k[2]) <= set(b.fold_set)]
         for k in hits:
@@ -174,7 +176,7 @@ def build_groups(entries: list[Entry]) -> list[Group]:
                                  f"{ref.dataset_hash[:12]}): other test agents")
             if g.profile != ref.profile:
                 g.differs.append(f"another training profile ({g.profile}, not {ref.profile})")
-            elif g.profile_definition != ref.profile_definition:
+            elif not _definitions_agree(g.profile_definition, ref.profile_definition):
                 g.differs.append("another training budget (custom profiles differ)")
             if g.folds != ref.folds:
                 g.differs.append(f"averaged over other folds ({', '.join(g.folds)}, not "
@@ -400,11 +402,27 @@ def stored_table(group: Group) -> Table:
             table.add(r.name, e.path.name, e.kind, e.seed, e.submitted or "not recorded",
                       e.package_version or "-", f"builder {builder}, {e.dataset_hash[:12]}",
                       _git(e), _meta_text(e.meta))
-            if (e.profile_definition is not None and group.profile_definition is not None
-                    and e.profile_definition != group.profile_definition):
+            if not _definitions_agree(e.profile_definition, group.profile_definition):
                 table.notes.append(f"{e.path.name}: profile {e.profile} defined otherwise "
                                    f"({e.profile_definition.get('description', '')})")
     return table
+
+
+def _add_models(group: Group, definition: dict[str, Any] | None) -> None:
+    """Widen the group's definition by the per-model settings of another entry's view that it
+    lacks (each entry's view names only its own models)."""
+    have, more = group.profile_definition, (definition or {}).get("models")
+    if have is None or not isinstance(more, dict) or not isinstance(have.get("models"), dict):
+        return
+    if any(k not in have["models"] for k in more) and _definitions_agree(have, definition):
+        group.profile_definition = {**have, "models": dict(sorted(
+            {**more, **have["models"]}.items()))}
+
+
+def _definitions_agree(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
+    """Two entries' profile definitions describe the same training where both are known
+    (the settings of the models both name: :func:`~t2fpv_bench.training.profiles.views_agree`)."""
+    return a is None or b is None or views_agree(a, b)
 
 
 def profile_line(group: Group) -> str:

@@ -39,6 +39,7 @@ from t2fpv_bench.reports.protocol import (
     entry_profile,
 )
 from t2fpv_bench.runs.record import RecordError, read_record
+from t2fpv_bench.training.profiles import profile_view
 
 ENTRY_FORMAT = "t2fpv-bench-submission"
 ENTRY_VERSION = 1
@@ -357,7 +358,8 @@ def entry_from_obj(obj: dict[str, Any], path: Path) -> Entry:
         package_version=obj["scored_by"]["package_version"],
         predictions_sha256={"all": obj["predictions"]["sha256"]},
         builder_version=_builder(obj["dataset"]), submitted=obj["submitted"],
-        profile_definition=obj.get("profile_definition"),
+        profile_definition=(None if obj.get("profile_definition") is None
+                            else profile_view(obj["profile_definition"])),
         family=base.get("family") if base else None,
         git_commit=obj["scored_by"].get("git_commit"),
         git_dirty=obj["scored_by"].get("git_dirty"),
@@ -411,6 +413,13 @@ def differing_settings(settings: list[dict[str, Any]]) -> list[str]:
     return [k for k in keys if len({s.get(k, "<none>") for s in settings}) > 1]
 
 
+def plugin_names(rec: dict[str, Any]) -> list[str]:
+    """The registry names of a run record's plugins (the keys of a profile's per-model
+    settings)."""
+    return [str(p["name"]) for p in (rec.get("plugins") or {}).values()
+            if isinstance(p, dict) and "name" in p]
+
+
 def _from_record(rec: dict[str, Any], path: Path) -> Entry:
     code = rec.get("code") or {}
     return Entry(
@@ -422,7 +431,8 @@ def _from_record(rec: dict[str, Any], path: Path) -> Entry:
         package_version=str(code.get("package_version", "")),
         predictions_sha256={f: r["predictions_sha256"] for f, r in rec["folds"].items()},
         builder_version=_builder(rec["dataset"]), settings=method_settings(rec),
-        profile_definition=dict(rec["profile"]), git_commit=code.get("git_commit"),
+        profile_definition=profile_view(rec["profile"], plugin_names(rec)),
+        git_commit=code.get("git_commit"),
         git_dirty=code.get("git_dirty"),
     )
 

@@ -11,6 +11,7 @@ from t2fpv_bench.raw import sha256_file
 from t2fpv_bench.reports.protocol import CUSTOM_PROFILE
 from t2fpv_bench.reports.submissions import (
     EntryError,
+    plugin_names,
     read_entry,
     score_submission,
 )
@@ -114,7 +115,7 @@ def _verify_external(obj: dict[str, Any], entry_file: Path, predictions: Path, d
 def _verify_run(obj: dict[str, Any], entry_file: Path, predictions: Path, digest: str,
                 dataset: Any) -> tuple[dict[str, tuple[dict, dict]], list[str]]:
     from t2fpv_bench.evaluation import evaluate
-    from t2fpv_bench.training.profiles import PROFILES
+    from t2fpv_bench.training.profiles import PROFILES, profile_view
 
     record = RunRecord.from_dict(obj, str(entry_file))
     folds = [f for f, r in record.folds.items() if r.predictions_sha256 == digest]
@@ -128,7 +129,11 @@ def _verify_run(obj: dict[str, Any], entry_file: Path, predictions: Path, digest
     if name not in PROFILES:
         raise EntryError(f"{entry_file}: field profile/name: {name!r} is not a profile of this "
                          f"version ({', '.join(PROFILES)})")
-    _check(obj["profile"], PROFILES[name].to_dict(), "profile", entry_file)
+    # the settings that bear on this run's plugins (a change to another model's settings in
+    # the profile leaves this record valid): training.profiles.profile_view
+    names = plugin_names(obj)
+    _check(profile_view(obj["profile"], names), profile_view(PROFILES[name].to_dict(), names),
+           "profile", entry_file)
     return ({f: (obj["folds"][f]["test"], result["folds"][f]) for f in result["folds"]},
             [*(f"folds/{f}/test" for f in result["folds"]), "average (with all_folds)",
              "profile"])

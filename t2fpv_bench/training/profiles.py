@@ -13,7 +13,7 @@ name, so numbers from different profiles never mix.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
@@ -141,6 +141,30 @@ class Profile:
         out["models"] = {k: asdict(v) for k, v in sorted(self.models.items())}
         out["budget"] = self.budget()
         return out
+
+
+def profile_view(definition: Mapping[str, Any],
+                 models: Iterable[str] | None = None) -> dict[str, Any]:
+    """The part of a profile definition (:meth:`Profile.to_dict`, or a record's ``profile``)
+    that bears on a run of the plugins named ``models`` (None: all of them): every field but
+    ``deviation`` (the run's own, derived) and ``budget`` (words generated from every model's
+    settings), with ``models`` narrowed to those named.  Two runs agree on their profile when
+    their views agree (:func:`views_agree`), so that a change to one model's settings leaves
+    the records of the other models valid."""
+    out = {k: v for k, v in definition.items() if k not in ("deviation", "budget")}
+    if models is not None and isinstance(out.get("models"), Mapping):
+        names = set(models)
+        out["models"] = {k: v for k, v in sorted(out["models"].items()) if k in names}
+    return out
+
+
+def views_agree(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Whether two :func:`profile_view` s describe the same training: every field but
+    ``models`` equal, and the settings of every model named in both equal."""
+    ma, mb = a.get("models") or {}, b.get("models") or {}
+    rest_a = {k: v for k, v in a.items() if k != "models"}
+    rest_b = {k: v for k, v in b.items() if k != "models"}
+    return rest_a == rest_b and all(ma[k] == mb[k] for k in set(ma) & set(mb))
 
 
 def deviation(reference: StageSettings, actual: StageSettings) -> dict[str, dict[str, Any]]:

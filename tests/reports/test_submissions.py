@@ -141,6 +141,15 @@ def test_run_records_are_entries_and_verify_per_fold(grid, tiny_report_ds, tmp_p
         _edit(path, change)
         with pytest.raises(EntryError, match=f"{field_path}: .* stored, .* computed"):
             verify_entry(path, hotel, ds)
+    # the settings of a model the run did not use do not bear on it: a profile whose SGNet
+    # budget changed leaves a VRNN record valid (catches: the whole profile compared, so one
+    # model's new budget would invalidate every record), its own model's settings do
+    path.write_text(pristine)
+    _edit(path, lambda o: o["profile"]["models"].update(sgnet={"epochs": 3}))
+    assert verify_entry(path, hotel, ds)["checked"][-1] == "profile"
+    _edit(path, lambda o: o["profile"]["models"].update(vrnn={"epochs": 3}))
+    with pytest.raises(EntryError, match="profile/models/vrnn: not recomputed"):
+        verify_entry(path, hotel, ds)
 
 
 def test_a_bad_entry_is_refused_naming_the_field(grid, tiny_report_ds, tmp_path) -> None:

@@ -13,7 +13,15 @@ from t2fpv_bench.errors import BenchError
 from t2fpv_bench.grid.plan import GridSpec
 from t2fpv_bench.runs import RunConfig
 from t2fpv_bench.training.loop import StageSettings
-from t2fpv_bench.training.profiles import PROFILES, ModelBudget, Profile, deviation, get_profile
+from t2fpv_bench.training.profiles import (
+    PROFILES,
+    ModelBudget,
+    Profile,
+    deviation,
+    get_profile,
+    profile_view,
+    views_agree,
+)
 
 RUNNING = Path(__file__).resolve().parents[2] / "docs" / "running.md"
 
@@ -142,3 +150,21 @@ def test_fast_predictors_train_at_ten_times_the_reference_rate_with_warmup_and_c
         s = fast.stage_settings(cls.training_spec, name, stage)
         assert s.lr == pytest.approx(10 * cls.training_spec.lr), name
         assert (s.epochs, s.warmup_steps, s.lr_decay) == (25, 100, "cosine"), name
+
+
+def test_a_profile_view_holds_what_bears_on_the_run() -> None:
+    # catches: the run's own deviation compared (an SGNet and a VRNN record under one profile
+    # would disagree), the generated budget words compared (they name every model, so a change
+    # to one model's settings would set all records apart), a shared model's settings ignored,
+    # a non-model field (max_val_scenes) ignored
+    fast = PROFILES["fast"].to_dict()
+    sg = profile_view({**fast, "deviation": {"predictor": {"lr": 1}}}, ["linear", "sgnet"])
+    vr = profile_view({**fast, "deviation": {"predictor": {"lr": 2}}}, ["linear", "vrnn"])
+    assert set(sg["models"]) == {"sgnet"} and "budget" not in sg and "deviation" not in sg
+    assert views_agree(sg, vr)
+    other = {**fast, "models": {**fast["models"], "vrnn": {**fast["models"]["vrnn"], "lr": 1}}}
+    other["budget"] = "changed words"
+    assert views_agree(sg, profile_view(other, ["linear", "sgnet"]))
+    assert not views_agree(vr, profile_view(other, ["linear", "vrnn"]))
+    assert not views_agree(sg, profile_view({**fast, "max_val_scenes": 5}, ["sgnet"]))
+    assert profile_view(fast)["models"] == fast["models"]  # no names: every model
