@@ -15,7 +15,11 @@ and A-VRNN (``torch.utils.flop_counter``: matrix products only, forward and back
 each model's achieved GFLOP/s beside the float32 matmul rate this CPU reaches (a 512 x 512
 ``torch.mm``), so the distance to what the machine can do is visible.  Run it with ``-s``.  It
 runs on one torch thread and times in process CPU time, as ``bench_inference.py`` does (the
-machine is shared: wall time charges the long steps for other processes' time slices).
+machine is shared: wall time charges the long steps for other processes' time slices).  VRNN
+and A-VRNN also run as the commit in :data:`BASES` had them (``basecode.py``; rows
+``<model>[base]``, the same weights), with the speed-up of today's step over that one (the
+rows alternate, a round of each in turn, so that both see the same load), and every row gives
+its share of the matmul rate measured right after it too (``mm near``).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import time
 
 import pytest
 import torch
+from basecode import base_class
 from torch.utils.flop_counter import FlopCounterMode
 
 from t2fpv_bench.correctors.cofe import CoFE
@@ -41,6 +46,9 @@ VRNN_TARGET_S = 0.15
 AVRNN_TARGET_S = 0.25
 MATMUL_SIZE = 512
 PEAK_RSS_BYTES = 4 * 1024**3
+#: The commit before the VRNNs' training-step work (the base rows of ``test_training_flops``).
+BASES = {"vrnn": "62aa1e5", "avrnn": "62aa1e5"}
+TODAY = {"vrnn": VRNNPredictor, "avrnn": AVRNNPredictor}
 
 
 @pytest.fixture(scope="module")
@@ -143,6 +151,10 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
+def _matmul_gflops(a, b, out, rounds: int = 20) -> float:
+    return 2 * MATMUL_SIZE**3 / _median_seconds(lambda: torch.mm(a, b, out=out), rounds) / 1e9
+
+
 @pytest.mark.benchmark(timer=time.process_time)
 def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
     """FLOPs of one training step per model and the GFLOP/s achieved, beside the float32 rate of
@@ -152,23 +164,44 @@ def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
     benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=50, iterations=1, warmup_rounds=2)
     peak = 2 * MATMUL_SIZE**3 / benchmark.stats.stats.median / 1e9
     benchmark.extra_info["matmul_gflops"] = peak
-    rows = []
-    for cls in (SGNetPredictor, VRNNPredictor, AVRNNPredictor):
+    cases: list[tuple[str, type, str | None]] = [("sgnet", SGNetPredictor, None)]
+    for name, cls in TODAY.items():
+        cases += [(f"{name}[base]", base_class(name, BASES[name]), name), (name, cls, None)]
+    steps, flops = {}, {}
+    for label, cls, now_of in cases:
         torch.manual_seed(0)
         model = cls().train()
-        one_step = _training_step([model], lambda m=model: m.loss(batch, hist))
+        if now_of is not None:  # the base row runs today's initial weights
+            torch.manual_seed(0)
+            model.load_state_dict(TODAY[now_of]().state_dict())
+        steps[label] = _training_step([model], lambda m=model: m.loss(batch, hist))
         counter = FlopCounterMode(display=False)
         with counter:
-            one_step()
-        flops = counter.get_total_flops()
-        assert flops > 0
-        seconds = _median_seconds(one_step)
-        rows.append((cls.name, flops / 1e9, seconds, flops / seconds / 1e9))
-        benchmark.extra_info[f"{cls.name}_gflop_per_step"] = flops / 1e9
-        benchmark.extra_info[f"{cls.name}_gflops"] = flops / seconds / 1e9
+            steps[label]()
+        flops[label] = counter.get_total_flops()
+        assert flops[label] > 0
+    times: dict[str, list[float]] = {label: [] for label in steps}
+    near: dict[str, list[float]] = {label: [] for label in steps}
+    for _ in range(7):  # alternating rounds: the base and today's steps under the same load
+        for label, one_step in steps.items():
+            times[label].append(_median_seconds(one_step, rounds=1, warmup=0))
+            near[label].append(_matmul_gflops(a, b, out, rounds=5))
+    rows = []
+    for label in steps:
+        seconds = statistics.median(times[label])
+        rate = flops[label] / seconds / 1e9
+        rows.append((label, flops[label] / 1e9, seconds, rate, statistics.median(near[label])))
+        name = label.replace("[base]", "_base")
+        benchmark.extra_info[f"{name}_gflop_per_step"] = flops[label] / 1e9
+        benchmark.extra_info[f"{name}_gflops"] = rate
+    seconds_of = {label: sec for label, _, sec, _, _ in rows}
     with capsys.disabled():
         print(f"\n{torch.get_num_threads()} thread(s), {AGENTS} agents; float32 "
               f"{MATMUL_SIZE}x{MATMUL_SIZE} mm: {peak:.1f} GFLOP/s")
-        print(f"{'model':8} {'GFLOP/step':>11} {'step (s)':>9} {'GFLOP/s':>8} {'of mm':>6}")
-        for name, gflop, seconds, rate in rows:
-            print(f"{name:8} {gflop:11.3f} {seconds:9.4f} {rate:8.2f} {rate / peak:6.1%}")
+        print(f"{'model':12} {'GFLOP/step':>11} {'step (s)':>9} {'GFLOP/s':>8} {'of mm':>6} "
+              f"{'mm near':>8} {'of near':>8} {'x base':>7}")
+        for label, gflop, seconds, rate, mm_near in rows:
+            base = f"{label}[base]"
+            gain = f"{seconds_of[base] / seconds:7.2f}" if base in seconds_of else ""
+            print(f"{label:12} {gflop:11.3f} {seconds:9.4f} {rate:8.2f} {rate / peak:6.1%} "
+                  f"{mm_near:8.1f} {rate / mm_near:8.1%} {gain}")

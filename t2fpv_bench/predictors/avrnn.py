@@ -21,12 +21,17 @@ and uses its running statistics at inference.
 
 A-VRNN draws its K samples in 4 batches (5 each for K = 20), all from the one history pass; the
 batches are near-equal when K is not a multiple of 4 (the reference would drop the remainder).
+Their noise is drawn batch after batch as the reference draws it.
 The quirk options (``train_on_future``, ``noise``) are the VRNN's; with ``train_on_future`` the
 future steps' graphs use the GT future positions.
 
 Attention runs on the edge list of the scene blocks (every ordered pair within a scene), so
 memory grows with the sum over scenes of (agents squared) x samples, never with (all agents)
-squared, and nothing loops over scenes or agents.
+squared, and nothing loops over scenes or agents.  Rows are gathered with ``index_select``, the
+softmax maximum of each row is a segment maximum over its consecutive edges, the history pass
+computes every step's adjacency at once, and the 4 sample batches roll out together, in blocks
+of whole samples (:attr:`~t2fpv_bench.predictors.vrnn.VRNNPredictor.rollout_rows`), each
+sample's graph being its own; the same values as the plain code.
 
 Trainable parameters: 258,660 (the VRNN's 233,540 + graph block 6,592 + ``Linear(192, 96)``
 18,528); the reference counts 259,244 with the VRNN's 584 unused LayerNorm parameters.
@@ -41,7 +46,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from t2fpv_bench.api import TrainingSpec
-from t2fpv_bench.predictors.vrnn import HIDDEN, VRNNPredictor
+from t2fpv_bench.nn import tracks_grad
+from t2fpv_bench.predictors.vrnn import HIDDEN, VRNNPredictor, _split
 
 #: Scale (m) of the adjacency ``exp(-distance / SIGMA)``.
 SIGMA = 1.2
@@ -71,8 +77,12 @@ def scene_edges(scene_start: Any, device: torch.device | None = None) -> tuple[T
 class GraphAttention(nn.Module):
     """Graph attention layer with ``heads`` heads ``in_size -> out_size`` on an edge list.
 
-    ``forward(x [N, in], edges (i, j) [E], keep [E] bool)`` returns [N, heads, out]:
-    ``sum_j alpha_ij W_k x_j`` with ``alpha`` the softmax over the kept edges of each ``i``.
+    ``forward(x [N, in], edges (i, j[, counts]) [E], keep [E] bool)`` returns [N, heads, out]:
+    ``sum_j alpha_ij W_k x_j`` with ``alpha`` the softmax over the kept edges of each ``i``
+    (``counts`` [N]: the edges of each ``i``, which are consecutive).
+
+    Rows are gathered with ``index_select`` (several times faster on CPU than advanced
+    indexing, the same values) and, without autograd, the messages are weighted in place.
     """
 
     def __init__(self, in_size: int, out_size: int, heads: int = 1, slope: float = SLOPE):
@@ -85,19 +95,22 @@ class GraphAttention(nn.Module):
                 nn.init.xavier_uniform_(self.weight[k], gain=1.414)
                 nn.init.xavier_uniform_(self.attn[k].view(-1, 1), gain=1.414)
 
-    def forward(self, x: Tensor, edges: tuple[Tensor, Tensor], keep: Tensor) -> Tensor:
-        i, j = edges
+    def forward(self, x: Tensor, edges: tuple[Tensor, ...], keep: Tensor) -> Tensor:
+        i, j, counts = _with_counts(edges, x.shape[0])
         n, heads, f = x.shape[0], self.heads, self.out_size
         h = (x @ self.weight.transpose(0, 1).reshape(x.shape[1], heads * f)).view(n, heads, f)
         src = (h * self.attn[:, :f]).sum(-1)  # [N, H]
         dst = (h * self.attn[:, f:]).sum(-1)
-        e = F.leaky_relu(src[i] + dst[j], self.slope)  # [E, H]
+        e = F.leaky_relu(src.index_select(0, i) + dst.index_select(0, j), self.slope)  # [E, H]
         e = torch.where(keep[:, None], e, e.new_tensor(_MASKED))
-        top = e.new_full((n, heads), -torch.inf)
-        top = top.scatter_reduce(0, i[:, None].expand(-1, heads), e.detach(), "amax")
-        w = torch.exp(e - top[i])
-        alpha = w / w.new_zeros(n, heads).index_add(0, i, w)[i]
-        return h.new_zeros(n, heads, f).index_add(0, i, alpha[..., None] * h[j])
+        # the largest score of each i (its edges are consecutive): exact, whatever the order
+        top = torch.segment_reduce(e.detach(), "max", lengths=counts, axis=0, unsafe=True)
+        w = torch.exp(e - top.index_select(0, i))
+        alpha = w / w.new_zeros(n, heads).index_add(0, i, w).index_select(0, i)
+        msg = h.index_select(0, j)  # [E, H, F]
+        if tracks_grad(msg, alpha):
+            return h.new_zeros(n, heads, f).index_add(0, i, alpha[..., None] * msg)
+        return h.new_zeros(n, heads, f).index_add_(0, i, msg.mul_(alpha[..., None]))
 
 
 class SceneGAT(nn.Module):
@@ -112,12 +125,32 @@ class SceneGAT(nn.Module):
         self.out_att = GraphAttention(heads * head_size, size, 1)
         self.bn = nn.BatchNorm1d(size)
 
-    def forward(self, h: Tensor, pos: Tensor, edges: tuple[Tensor, Tensor]) -> Tensor:
-        i, j = edges
-        keep = torch.exp(-torch.linalg.vector_norm(pos[i] - pos[j], dim=-1) / self.sigma) > 0
-        x = F.elu(self.attentions(h, edges, keep)).flatten(1)
+    def forward(self, h: Tensor, pos: Tensor, edges: tuple[Tensor, ...]) -> Tensor:
+        edges = _with_counts(edges, h.shape[0])
+        return self.attend(h, edges, self.adjacent(pos, edges))
+
+    def adjacent(self, pos: Tensor, edges: tuple[Tensor, ...]) -> Tensor:
+        """Which edges are in the adjacency: ``exp(-|p_i - p_j| / sigma) > 0`` [E] for
+        positions [N, 2], or [E, T] for positions [N, T, 2] (every step at once)."""
+        i, j = edges[:2]
+        gap = pos.index_select(0, i) - pos.index_select(0, j)
+        return torch.exp(-torch.linalg.vector_norm(gap, dim=-1) / self.sigma) > 0
+
+    def attend(self, h: Tensor, edges: tuple[Tensor, Tensor, Tensor], keep: Tensor) -> Tensor:
+        """The block on states ``h`` [N, 96] over the kept edges."""
+        x = self.attentions(h, edges, keep)
+        x = (F.elu(x) if tracks_grad(x) else F.elu_(x)).flatten(1)
         x = self.out_att(x, edges, keep).squeeze(1)
         return torch.tanh(self.bn(x))
+
+
+def _with_counts(edges: tuple[Tensor, ...], num_rows: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``(i, j, counts)``: the edges with the number of edges of each row (counted when not
+    given)."""
+    if len(edges) == 3:
+        return edges  # type: ignore[return-value]
+    i, j = edges
+    return i, j, torch.bincount(i, minlength=num_rows)
 
 
 class AVRNNPredictor(VRNNPredictor):
@@ -139,15 +172,41 @@ class AVRNNPredictor(VRNNPredictor):
         if len(start) == 0 or int(start[0]) != 0 or int(start[-1]) != num_agents:
             raise ValueError(f"A-VRNN: scene_start {start.tolist()[:4]}... does not cover the "
                              f"history's {num_agents} rows; expected the batch's own offsets")
-        return scene_edges(start, device)
+        i, j = scene_edges(start, device)
+        return i, j, torch.bincount(i, minlength=num_agents)
 
     def _replicate(self, graph: Any, copies: int, num_agents: int) -> Any:
-        i, j = graph
+        i, j, counts = _with_counts(graph, num_agents)
         shift = (torch.arange(copies, device=i.device) * num_agents)[:, None]
-        return (i[None] + shift).reshape(-1), (j[None] + shift).reshape(-1)
+        return (i[None] + shift).reshape(-1), (j[None] + shift).reshape(-1), counts.repeat(copies)
 
-    def _refine(self, h_top: Tensor, pos: Tensor, graph: Any) -> Tensor:
-        g = self.graph(h_top, pos, graph)
+    def _row_chunks(self, graph: Any, copies: int, num_agents: int) -> list[tuple[int, int, Any]]:
+        """Blocks of whole samples (a sample's copy of a scene is one graph), about
+        :attr:`rollout_rows` rows each, with their replicated edges."""
+        per = max(1, self.rollout_rows // max(num_agents, 1))
+        edges: dict[int, Any] = {}
+        blocks, first = [], 0
+        for count in _split(copies, -(-copies // per)):
+            if count not in edges:
+                edges[count] = self._replicate(graph, count, num_agents)
+            blocks.append((first * num_agents, (first + count) * num_agents, edges[count]))
+            first += count
+        return blocks
+
+    def _step_graph(self, graph: Any, pos: Tensor) -> Any:
+        edges = _with_counts(graph, pos.shape[0])
+        return edges, self.graph.adjacent(pos, edges)
+
+    def _step_graphs(self, graph: Any, pos: Tensor) -> list[Any]:
+        edges = _with_counts(graph, pos.shape[0])
+        keep = self.graph.adjacent(pos, edges)  # [E, T]: every step's adjacency at once
+        return [(edges, k) for k in keep.unbind(1)]
+
+    def _refine(self, h_top: Tensor, step_graph: Any) -> Tensor:
+        edges, keep = step_graph
+        g = self.graph.attend(h_top, edges, keep)
         lg = self.lg
-        return (F.linear(h_top, lg.weight[:, :HIDDEN], lg.bias)
-                + F.linear(g, lg.weight[:, HIDDEN:]))
+        # lg([h, g]): h's part (with the bias), g's part accumulated onto it by the product
+        out = F.linear(h_top, lg.weight[:, :HIDDEN], lg.bias)
+        w_g = lg.weight[:, HIDDEN:].t()
+        return torch.addmm(out, g, w_g) if tracks_grad(out, g) else out.addmm_(g, w_g)

@@ -55,7 +55,16 @@ left out, as in CoFE.
 
 Speed: the parts of the step inputs that do not depend on the recurrent state (``f_x`` of the
 given displacements and its projections into the posterior and the GRU) are computed for all
-steps at once; concatenated inputs are split into per-part projections.
+steps at once; concatenated inputs are split into per-part projections, and products of one
+state are one product (``h_top`` into the posterior and ``W_hh_l1``, ``h_bottom`` into
+``W_ih_l1`` and the next step's ``W_hh_l0``).  The prior and the decoder of the history pass do
+not feed the recurrence: training runs them on all steps at once after it, inference not at all
+(their KL and NLL are training's).  The rollout (no autograd) steps its rows in blocks of about
+:attr:`VRNNPredictor.rollout_rows` (cache-sized, few fresh allocations), accumulates each sum
+of a product and a tensor in the product's output (``addmm``) and runs activations and gate
+arithmetic in place.  All of it is the same arithmetic in the same order: the samples are
+bit-identical to the plain step-by-step code on the CPU (the gradients are equal to float
+precision, their sums being grouped differently).
 """
 
 from __future__ import annotations
@@ -70,7 +79,7 @@ from torch import Tensor, nn
 
 from t2fpv_bench.api import Predictor, TrainingSpec
 from t2fpv_bench.batch import PRED_LEN, SceneBatch, TrainingBatch
-from t2fpv_bench.nn import MLP, gru_gates
+from t2fpv_bench.nn import MLP, gru_gates, run_layers
 
 NOISES = ("uniform", "gaussian")
 HIDDEN = 96
@@ -162,6 +171,8 @@ class VRNNPredictor(nn.Module, Predictor):
     training_spec: ClassVar[TrainingSpec] = TrainingSpec(lr=1e-5)
     #: Batches the K samples are drawn in (the reference: one for VRNN).
     sample_batches: ClassVar[int] = 1
+    #: Rows the rollout steps at a time (a block's states and gates stay in cache).
+    rollout_rows: ClassVar[int] = 1024
 
     def __init__(self, train_on_future: bool = False, noise: str = "uniform") -> None:
         super().__init__()
@@ -203,12 +214,13 @@ class VRNNPredictor(nn.Module, Predictor):
             graph = self._graph(batch.scene_start, a, hist.device)
             eps = keyed_noise(hist, seed, steps * LATENT, self.noise)
             eps = eps.view(a, steps, LATENT).transpose(0, 1)
-            _, _, h = self.observe(displacements(hist), hist, eps, graph)
-            out = []
-            for kb in _split(int(k), self.sample_batches):
-                eps = draw_noise((PRED_LEN, kb, a, LATENT), self.noise, gen, like=hist)
-                out.append(self.rollout(h, hist[:, -1], eps, graph))
-            return torch.cat(out, dim=0).permute(1, 0, 2, 3)
+            h = self._history(displacements(hist), hist, eps, graph)[:2]
+            # each sample batch's noise drawn in turn, as the reference draws it; the batches
+            # then roll out together (their rows never meet)
+            eps = [draw_noise((PRED_LEN, kb, a, LATENT), self.noise, gen, like=hist)
+                   for kb in _split(int(k), self.sample_batches)]
+            eps = eps[0] if len(eps) == 1 else torch.cat(eps, dim=1)
+            return self.rollout(h, hist[:, -1], eps, graph).permute(1, 0, 2, 3)
 
     # ------------------------------------------------------------------ the network
 
@@ -223,75 +235,118 @@ class VRNNPredictor(nn.Module, Predictor):
         over the T steps of their mean over agents, and the GRU states [A, 96] after the last
         step.
         """
-        a, steps = disp.shape[:2]
+        a = disp.shape[0]
+        h0, h1, post, tops, fzs = self._history(disp, pos, eps, graph, keep=True)
+        # the prior and the decoder do not feed the recurrence: all steps at once
+        top, fz = torch.stack(tops), torch.stack(fzs)  # [T, A, 96]
+        mu_q, lv_q = torch.stack(post).chunk(2, dim=-1)  # [T, A, 24]
+        mu_p, lv_p = self.prior(top).chunk(2, dim=-1)
+        mu_x, lv_x = self._decode(fz, top).chunk(2, dim=-1)  # [T, A, 2]
+        kld = gaussian_kld(mu_q, lv_q, mu_p, lv_p).sum() / a
+        nll = gaussian_nll(mu_x, lv_x, disp.transpose(0, 1)).sum() / a
+        return kld, nll, (h0, h1)
+
+    def _history(self, disp: Tensor, pos: Tensor, eps: Tensor, graph: Any,
+                 keep: bool = False) -> tuple[Any, ...]:
+        """The recurrence of :meth:`observe`: ``(h_bottom, h_top)`` after the last step and,
+        with ``keep``, per step the posterior outputs [A, 48], the top state the step starts
+        from and ``f_z(z)`` [A, 96] (what the prior and the decoder read)."""
+        a = disp.shape[0]
         hid = HIDDEN
         rnn = self.rnn
         fx = self.f_x(disp)  # [A, T, 96]
         enc_x = self.enc.first_partial(fx, 0, hid, bias=True)  # [A, T, 96]
         gi_x = F.linear(fx, rnn.weight_ih_l0[:, :hid], rnn.bias_ih_l0)  # [A, T, 288]
+        w_ih_z = rnn.weight_ih_l0[:, hid:].t()
+        # the products sharing an input in one: h_top -> [encoder part, W_hh_l1] (the encoder
+        # part without bias), h_bottom -> [W_ih_l1, the next step's W_hh_l0]
+        w_top = torch.cat([self.enc.first.weight[:, hid:], rnn.weight_hh_l1])
+        b_top = torch.cat([rnn.bias_hh_l1.new_zeros(hid), rnn.bias_hh_l1])
+        w_bottom = torch.cat([rnn.weight_ih_l1, rnn.weight_hh_l0])
+        b_bottom = torch.cat([rnn.bias_ih_l1, rnn.bias_hh_l0])
         h0 = disp.new_zeros(a, hid)
         h1 = disp.new_zeros(a, hid)
-        post, prior, dec = [], [], []
-        for t in range(steps):
-            q = self.enc.after_first(enc_x[:, t] + self.enc.first_partial(h1, hid, 2 * hid, False))
+        gh0 = F.linear(h0, rnn.weight_hh_l0, rnn.bias_hh_l0)
+        step_graphs = self._step_graphs(graph, pos)
+        post, tops, fzs = [], [], []
+        # unbound once: a slice per step would back-propagate through a full-size zero tensor
+        # per step
+        steps_in = zip(enc_x.unbind(1), gi_x.unbind(1), eps.unbind(0), step_graphs, strict=True)
+        last = enc_x.shape[1] - 1
+        for t, (enc_t, gi_t, eps_t, graph_t) in enumerate(steps_in):
+            enc_h, gh1 = F.linear(h1, w_top, b_top).split([hid, 3 * hid], dim=1)
+            q = self.enc.after_first(enc_t + enc_h)
             mu_q, lv_q = q.chunk(2, dim=-1)
-            post.append(q)
-            prior.append(self.prior(h1))
-            fz = self.f_z(mu_q + eps[t] * torch.exp(0.5 * lv_q))
-            dec.append(self._decode(fz, h1))
-            h0, h1 = self._recur(gi_x[:, t], fz, h0, h1)
-            h1 = self._refine(h1, pos[:, t], graph)
-        mu_q, lv_q = torch.stack(post).chunk(2, dim=-1)  # [T, A, 24]
-        mu_p, lv_p = torch.stack(prior).chunk(2, dim=-1)
-        mu_x, lv_x = torch.stack(dec).chunk(2, dim=-1)  # [T, A, 2]
-        kld = gaussian_kld(mu_q, lv_q, mu_p, lv_p).sum() / a
-        nll = gaussian_nll(mu_x, lv_x, disp.transpose(0, 1)).sum() / a
-        return kld, nll, (h0, h1)
+            fz = self.f_z(mu_q + eps_t * torch.exp(0.5 * lv_q))
+            if keep:
+                post.append(q)
+                tops.append(h1)
+                fzs.append(fz)
+            h0 = gru_gates(torch.addmm(gi_t, fz, w_ih_z), h0, None, None, gh=gh0)
+            if t < last:
+                gi1, gh0 = F.linear(h0, w_bottom, b_bottom).split([3 * hid, 3 * hid], dim=1)
+            else:
+                gi1 = F.linear(h0, rnn.weight_ih_l1, rnn.bias_ih_l1)
+            h1 = self._refine(gru_gates(gi1, h1, None, None, gh=gh1), graph_t)
+        return (h0, h1, post, tops, fzs) if keep else (h0, h1)
 
     def rollout(self, h: tuple[Tensor, Tensor], last: Tensor, eps: Tensor,
                 graph: Any = None) -> Tensor:
-        """Roll ``eps.shape[1]`` samples 12 steps from the prior.
+        """Roll ``eps.shape[1]`` samples 12 steps from the prior (no autograd).
 
         ``h`` the states [A, 96] after the history, ``last`` [A, 2] the last history point,
         ``eps`` [12, kb, A, 24] noise.  Returns positions [kb, A, 12, 2]: ``last`` plus the
         cumulative decoder means.  Rows are sample-major (sample s, agent i at ``s * A + i``),
-        as in the reference.
+        as in the reference; they are stepped in blocks of about :attr:`rollout_rows` (whole
+        samples where there is a graph), which gives the same values as all rows at once.
         """
         steps, kb, a = eps.shape[:3]
+        out = last.new_empty(kb * a, steps, DIM)
+        eps = eps.reshape(steps, kb * a, LATENT)
+        with torch.no_grad():
+            for start, stop, chunk_graph in self._row_chunks(graph, kb, a):
+                agent = torch.arange(start, stop, device=last.device) % a
+                self._roll(*(x.index_select(0, agent) for x in (h[0], h[1], last)),
+                           eps[:, start:stop], chunk_graph, out[start:stop])
+        return out.view(kb, a, steps, DIM)
+
+    def _roll(self, h0: Tensor, h1: Tensor, pos: Tensor, eps: Tensor, graph: Any,
+              out: Tensor) -> None:
+        """The rollout of one block of rows: ``eps`` [12, N, 24], positions into ``out``
+        [N, 12, 2].  Each sum of a product and a tensor is accumulated in the product's output
+        (``addmm``), the activations and gates run in place: the arithmetic of the
+        reference's step, fewer passes over memory."""
         hid = HIDDEN
-        rnn = self.rnn
-        h0, h1 = (x.repeat(kb, 1) for x in h)
-        pos = last.repeat(kb, 1)
-        graph = self._replicate(graph, kb, a)
-        w_mean, b_mean = self.dec[-1].weight[:DIM], self.dec[-1].bias[:DIM]
-        out = []
+        rnn, dec = self.rnn, self.dec
+        w_dec_z, b_dec = dec.first.weight[:, :hid].t(), dec.first.bias
+        w_dec_h = dec.first.weight[:, hid:].t()
+        dec_hidden = list(dec)[1:-1]
+        w_mean, b_mean = dec[-1].weight[:DIM], dec[-1].bias[:DIM]
+        w_ih_x, b_ih = rnn.weight_ih_l0[:, :hid], rnn.bias_ih_l0
+        w_ih_z = rnn.weight_ih_l0[:, hid:].t()
+        steps = eps.shape[0]
         for t in range(steps):
             mu_p, lv_p = self.prior(h1).chunk(2, dim=-1)
-            fz = self.f_z(mu_p + eps[t].reshape(kb * a, -1) * torch.exp(0.5 * lv_p))
-            mean = F.linear(self._decode(fz, h1, hidden_only=True), w_mean, b_mean)
-            pos = pos + mean
-            out.append(pos)
+            fz = self.f_z(lv_p.mul(0.5).exp_().mul_(eps[t]).add_(mu_p))  # mu + eps e^(lv / 2)
+            x = torch.addmm(b_dec, fz, w_dec_z).addmm_(h1, w_dec_h)  # dec.first([fz, h1])
+            x = run_layers(dec_hidden, x, w_mean)  # its hidden layers
+            mean = F.linear(x, w_mean, b_mean)
+            pos = torch.add(pos, mean, out=out[:, t])
             if t + 1 < steps:  # the state after the last step is never used
-                gi_x = F.linear(self.f_x(mean), rnn.weight_ih_l0[:, :hid], rnn.bias_ih_l0)
-                h0, h1 = self._recur(gi_x, fz, h0, h1)
-                h1 = self._refine(h1, pos, graph)
-        return torch.stack(out, dim=1).view(kb, a, steps, DIM)
+                gi0 = F.linear(self.f_x(mean), w_ih_x, b_ih).addmm_(fz, w_ih_z)
+                h0, h1 = self._recur(gi0, h0, h1)
+                h1 = self._refine(h1, self._step_graph(graph, pos))
 
-    def _decode(self, fz: Tensor, h_top: Tensor, hidden_only: bool = False) -> Tensor:
-        """``dec([fz, h_top])`` [N, 4]; with ``hidden_only``, its last hidden layer [N, 64]."""
+    def _decode(self, fz: Tensor, h_top: Tensor) -> Tensor:
+        """``dec([fz, h_top])`` [..., 4]."""
         dec = self.dec
         pre = dec.first_partial(fz, 0, HIDDEN, bias=True)
-        x = pre + dec.first_partial(h_top, HIDDEN, 2 * HIDDEN, bias=False)
-        layers = list(dec)[1:]
-        for layer in layers[:-1] if hidden_only else layers:
-            x = layer(x)
-        return x
+        return dec.after_first(pre + dec.first_partial(h_top, HIDDEN, 2 * HIDDEN, bias=False))
 
-    def _recur(self, gi_x: Tensor, fz: Tensor, h0: Tensor, h1: Tensor) -> tuple[Tensor, Tensor]:
-        """One step of the 2-layer GRU on ``[f_x, f_z]``, the ``f_x`` part of its input gates
-        (with the bias) being ``gi_x``."""
+    def _recur(self, gi0: Tensor, h0: Tensor, h1: Tensor) -> tuple[Tensor, Tensor]:
+        """One step of the 2-layer GRU, ``gi0`` being its bottom layer's input gates (with the
+        bias)."""
         rnn = self.rnn
-        gi0 = gi_x + fz @ rnn.weight_ih_l0[:, HIDDEN:].t()
         h0 = gru_gates(gi0, h0, rnn.weight_hh_l0, rnn.bias_hh_l0)
         gi1 = F.linear(h0, rnn.weight_ih_l1, rnn.bias_ih_l1)
         return h0, gru_gates(gi1, h1, rnn.weight_hh_l1, rnn.bias_hh_l1)
@@ -306,8 +361,24 @@ class VRNNPredictor(nn.Module, Predictor):
         """The structure of ``copies`` sample-major copies of the batch."""
         return graph
 
-    def _refine(self, h_top: Tensor, pos: Tensor, graph: Any) -> Tensor:
-        """The top GRU state after a step at positions ``pos``; VRNN leaves it unchanged."""
+    def _row_chunks(self, graph: Any, copies: int, num_agents: int) -> list[tuple[int, int, Any]]:
+        """Blocks ``(start, stop, structure)`` of the ``copies * num_agents`` rollout rows;
+        VRNN's rows are independent, so any near-equal blocks of about :attr:`rollout_rows`."""
+        n = copies * num_agents
+        bounds = np.cumsum([0] + _split(n, max(1, round(n / self.rollout_rows))))
+        return [(int(s), int(e), graph) for s, e in zip(bounds[:-1], bounds[1:], strict=True)]
+
+    def _step_graph(self, graph: Any, pos: Tensor) -> Any:
+        """What :meth:`_refine` needs for a step at positions ``pos`` [N, 2]; VRNN: nothing."""
+        return None
+
+    def _step_graphs(self, graph: Any, pos: Tensor) -> list[Any]:
+        """:meth:`_step_graph` of every step of positions [A, T, 2]."""
+        return [None] * pos.shape[1]
+
+    def _refine(self, h_top: Tensor, step_graph: Any) -> Tensor:
+        """The top GRU state after a step (``step_graph`` from :meth:`_step_graph`); VRNN leaves
+        it unchanged."""
         return h_top
 
     def _tensor(self, x: Any) -> Tensor:

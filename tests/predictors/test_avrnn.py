@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from t2fpv_bench.nn import count_parameters
-from t2fpv_bench.predictors.avrnn import AVRNNPredictor, scene_edges
+from t2fpv_bench.predictors.avrnn import AVRNNPredictor, GraphAttention, scene_edges
 from t2fpv_bench.predictors.vrnn import VRNNPredictor, displacements, keyed_noise
 from t2fpv_bench.registry import load_plugin
 
@@ -82,6 +82,20 @@ def reference_refine(m, h_top, pos, scene_start):
     return m.lg(torch.cat([h_top, x], -1))
 
 
+def _far_apart(batch, hist):
+    """``hist`` with two agents moved out of their scene-mates' adjacency (2 km away:
+    exp(-d / 1.2) is 0 in float64 too), one for the first four history steps only, one for the
+    last four and so for the whole rollout: each step's adjacency differs, so a step given
+    another step's or another row's adjacency is caught."""
+    start = torch.as_tensor(batch.scene_start)
+    big = [int(s) for s, e in zip(start[:-1], start[1:], strict=True) if e - s >= 2]
+    assert len(big) >= 2, "the test needs two scenes of at least two agents"
+    hist = hist.clone()
+    hist[big[0] + 1, :4] += 2000.0
+    hist[big[1] + 1, 4:] += 2000.0
+    return hist
+
+
 def _model(seed: int = 3):
     torch.manual_seed(seed)
     m = AVRNNPredictor().double()
@@ -94,6 +108,7 @@ def _model(seed: int = 3):
 def test_loss_and_gradient_match_reference_algorithm() -> None:
     m = _model().train()
     batch, hist = setup(num_scenes=3, agents=(1, 4))
+    hist = _far_apart(batch, hist)
     start = batch.scene_start
     disp = displacements(hist)
     eps = torch.rand(8, hist.shape[0], 24, dtype=torch.float64)
@@ -115,10 +130,17 @@ def test_loss_and_gradient_match_reference_algorithm() -> None:
     torch.testing.assert_close(m.graph.bn.running_mean, m2.graph.bn.running_mean)
 
 
-def test_predict_matches_reference_algorithm() -> None:
+# rollout blocks of every sample (the default), of one and of three samples (3 + 3 + 2 of the
+# 8); a block's graph with wrong row offsets or sizes, or noise of another block, would move
+# its samples
+@pytest.mark.parametrize("samples_per_block", [None, 1, 3])
+def test_predict_matches_reference_algorithm(samples_per_block: int | None) -> None:
     """One history pass, then 4 batches of K / 4 samples, each sample's scene its own graph."""
     m = _model(4).eval()
     batch, hist = setup(num_scenes=3, agents=(1, 4))
+    hist = _far_apart(batch, hist)
+    if samples_per_block is not None:
+        m.rollout_rows = samples_per_block * hist.shape[0] + 1
     start = batch.scene_start
     a, k, seed = hist.shape[0], 8, 11
     pred = m.predict(batch.inference(), hist, k=k, seed=seed)
@@ -138,6 +160,65 @@ def test_predict_matches_reference_algorithm() -> None:
                 m, h, hist[:, -1], eps, refine=lambda hh, pos: reference_refine(m, hh, pos, rep)))
     expected = torch.cat(parts).permute(1, 0, 2, 3)
     torch.testing.assert_close(pred, expected, rtol=1e-9, atol=1e-9)
+
+
+def test_adjacency_of_every_step_at_once() -> None:
+    """The history pass takes every step's adjacency from one call on [N, T, 2] positions; each
+    column is that step's own (a transposed or shifted step would be caught)."""
+    m = AVRNNPredictor()
+    edges = m._graph(torch.tensor([0, 2, 3, 7]), 7, None)
+    pos = torch.randn(7, 8, 2, generator=torch.Generator().manual_seed(0)) * 60.0
+    every = m.graph.adjacent(pos, edges)
+    assert every.shape == (len(edges[0]), 8) and not every.all() and every.any()
+    for t in range(8):
+        assert torch.equal(every[:, t], m.graph.adjacent(pos[:, t], edges))
+
+
+def _literal_attention(layer, x, i, j, keep):
+    n, heads, f = x.shape[0], layer.heads, layer.out_size
+    h = (x @ layer.weight.transpose(0, 1).reshape(x.shape[1], heads * f)).view(n, heads, f)
+    e = F.leaky_relu((h * layer.attn[:, :f]).sum(-1)[i] + (h * layer.attn[:, f:]).sum(-1)[j], 0.2)
+    e = torch.where(keep[:, None], e, e.new_tensor(-9e15))
+    top = e.new_full((n, heads), -torch.inf).scatter_reduce(0, i[:, None].expand(-1, heads), e,
+                                                            "amax")
+    w = torch.exp(e - top[i])
+    alpha = w / w.new_zeros(n, heads).index_add(0, i, w)[i]
+    return h.new_zeros(n, heads, f).index_add(0, i, alpha[..., None] * h[j])
+
+
+@pytest.mark.parametrize("heads, size", [(4, 8), (1, 96)])
+def test_attention_layer_paths_agree(heads: int, size: int) -> None:
+    """Without autograd the layer weights its messages in place; with autograd it does not: the
+    same values, and edges given with or without their per-row counts agree (wrong counts would
+    take the softmax maximum over another row's edges)."""
+    torch.manual_seed(0)
+    layer = GraphAttention(16, size, heads)
+    i, j = scene_edges(torch.tensor([0, 1, 4, 6, 10]))
+    x = torch.randn(10, 16) * 20.0  # scores of hundreds: a wrong maximum overflows exp
+    keep = torch.rand(len(i)) > 0.3
+    keep[i == j] = True
+    counts = torch.bincount(i, minlength=10)
+    with torch.no_grad():
+        fast = layer(x, (i, j, counts), keep)
+        untouched = x.clone()
+        torch.testing.assert_close(layer(x, (i, j), keep), fast, rtol=0, atol=0)
+    assert torch.equal(x, untouched)
+    tracked = layer(x.requires_grad_(), (i, j, counts), keep)
+    torch.testing.assert_close(tracked.detach(), fast, rtol=1e-6, atol=1e-6)
+    # the edge-list formula literally (advanced indexing, scatter maximum), exactly: the fast
+    # gathers and the segment maximum are the same arithmetic
+    with torch.no_grad():
+        torch.testing.assert_close(fast, _literal_attention(layer, x.detach(), i, j, keep),
+                                   rtol=0, atol=0)
+    # against a dense softmax over each row's kept scene-mates (float64)
+    w, a = layer.weight.detach().double(), layer.attn.detach().double()
+    h = torch.einsum("ni,kio->nko", x.detach().double(), w)
+    e = F.leaky_relu(torch.einsum("nkf,kf->nk", h, a[:, :size])[i]
+                     + torch.einsum("nkf,kf->nk", h, a[:, size:])[j], 0.2)
+    dense = torch.full((10, 10, heads), -torch.inf, dtype=torch.float64).index_put((i, j), e)
+    dense[i[~keep], j[~keep]] = -9e15
+    expected = torch.einsum("ijk,jkf->ikf", torch.softmax(dense, dim=1), h)
+    torch.testing.assert_close(fast.double(), expected, rtol=1e-4, atol=1e-4)
 
 
 # ------------------------------------------------------------------ scene isolation

@@ -160,9 +160,13 @@ def test_loss_and_gradient_match_reference_algorithm(steps: int) -> None:
         torch.testing.assert_close(g, r, rtol=1e-8, atol=1e-10, msg=pname)
 
 
-def test_predict_matches_reference_algorithm() -> None:
+# rollout_rows 7: the 54 rollout rows in 8 blocks of 6-7 (a block boundary inside a sample
+# catches a block reading another row's state, position or noise)
+@pytest.mark.parametrize("rollout_rows", [VRNNPredictor.rollout_rows, 7])
+def test_predict_matches_reference_algorithm(rollout_rows: int) -> None:
     torch.manual_seed(4)
     m = VRNNPredictor().double().eval()
+    m.rollout_rows = rollout_rows
     batch, hist = setup()
     a, k, seed = hist.shape[0], 6, 11
     pred = m.predict(batch.inference(), hist, k=k, seed=seed)
@@ -300,6 +304,38 @@ def test_predict_shape_anchor_and_seeding(cls) -> None:
     empty = SceneBatch(scene.obs[:0], scene.valid[:0], scene.heading[:0], scene.is_ego[:0],
                        torch.zeros(1, dtype=torch.int64))
     assert m.predict(empty, hist[:0], k=4).shape == (0, 4, 12, 2)
+
+
+@pytest.mark.parametrize("cls", BOTH)
+def test_rollout_blocks_do_not_change_the_samples(cls) -> None:
+    """The rollout steps its rows in blocks of about ``rollout_rows`` (whole samples for
+    A-VRNN): any block size gives the samples of one block holding every row.  Catches a block
+    that takes another row's state, position, noise or (A-VRNN) graph, and uneven last blocks."""
+    torch.manual_seed(0)
+    m = cls().double().eval()
+    batch, hist = setup(num_scenes=4, agents=(1, 4))
+    scene, a = batch.inference(), hist.shape[0]
+    m.rollout_rows = 10**9
+    whole = m.predict(scene, hist, k=7, seed=3)
+    for rows in (1, 5, 2 * a + 1, 3 * a):  # A-VRNN: 1, 1, 2 and 3 samples per block
+        m.rollout_rows = rows
+        torch.testing.assert_close(m.predict(scene, hist, k=7, seed=3), whole, rtol=1e-12,
+                                   atol=1e-12, msg=f"rollout_rows={rows}")
+
+
+@pytest.mark.parametrize("cls", BOTH)
+def test_predict_leaves_its_inputs_unchanged(cls) -> None:
+    """The fast paths compute in place on fresh tensors only: the caller's history (which
+    ``as_tensor`` shares, not copies) is left as it was."""
+    torch.manual_seed(0)
+    m = cls().eval()
+    batch, hist = setup(dtype=torch.float32)
+    scene = batch.inference()
+    array = hist.numpy().copy()
+    before = array.copy()
+    m.predict(scene, array, k=4, seed=1)
+    m.predict(scene, torch.from_numpy(array), k=4, seed=1)
+    np.testing.assert_array_equal(array, before)
 
 
 def test_vrnn_agents_do_not_interact() -> None:
