@@ -145,7 +145,9 @@ def build_groups(entries: list[Entry]) -> list[Group]:
         hits = [k for k in groups if k[0] == b.dataset_hash and set(k[2]) <= set(b.fold_set)]
         for k in hits:
             members[k].append(replace(b, folds={f: b.folds[f] for f in k[2]}))
-        if not any(k[0] == b.dataset_hash for k in groups):
+        # shown over all its folds somewhere: a group of its own when no group of its dataset
+        # has them all (its 5-fold average is the number every method is read against)
+        if not any(k[0] == b.dataset_hash and set(k[2]) == set(b.fold_set) for k in groups):
             key = _group_key(b)
             groups.setdefault(key, Group(b.dataset_hash, b.dataset_source, b.profile,
                                          b.fold_set, builder_version=b.builder_version,
@@ -165,7 +167,7 @@ def build_groups(entries: list[Entry]) -> list[Group]:
 
     def order(g: Group) -> tuple[Any, ...]:
         return (g.stale is not None, -len(g.folds), profile_rank(g.profile), g.profile,
-                -len(g.rows), g.dataset_hash)
+                -len(g.rows), g.dataset_source != "sim", g.dataset_hash)
 
     out = sorted(groups.values(), key=order)
     if out:

@@ -184,6 +184,18 @@ def test_baselines_join_every_group_of_their_dataset() -> None:
     assert [r.name for r in by[(HASH_B, "paper", FOLDS)].rows] == ["z"]  # another dataset
     (alone,) = lb.build_groups([base])  # no other entry on its dataset: a group of its own
     assert alone.label == "untrained" and alone.rows[0].min_ade == 3.0
+    # only partial-fold groups on its dataset: the baseline still gets its 5-fold group, and
+    # a sim group leads a bev one (catches: the baseline's 5-fold average shown nowhere once
+    # any run of its dataset exists, the first group taken from another source)
+    bev = _entry("cv bev", 0.5, dataset="0" * 64, profile="untrained", kind="baseline",
+                 method="baseline:bev")
+    bev.dataset_source = "bev"
+    part = lb.build_groups([bev, _entry("q", 1.0, ("univ",), profile="fast"), base])
+    first = part[0]
+    assert (first.dataset_hash, first.profile, first.folds) == (HASH_A, "untrained", FOLDS)
+    assert [(r.kind, r.min_ade) for r in first.rows] == [("baseline", 3.0)]
+    univ = next(g for g in part if g.folds == ("univ",))
+    assert [(r.kind, r.min_ade) for r in univ.rows] == [("external", 1.0), ("baseline", 3.0)]
 
 
 def test_a_bev_baseline_of_the_same_family_stands_beside_the_sim_groups() -> None:
