@@ -5,7 +5,8 @@ files and the dataset) and never imports the training code.
 
 * :mod:`~t2fpv_bench.reports.submissions`: leaderboard entries (run records or scored
   predictions files), written, verified and read back;
-* :mod:`~t2fpv_bench.reports.leaderboard`: entries grouped, ranked and written to ``results/``;
+* :mod:`~t2fpv_bench.reports.groups`: entries grouped, pooled per method and ranked;
+* :mod:`~t2fpv_bench.reports.leaderboard`: the groups rendered and written to ``results/``;
 * :mod:`~t2fpv_bench.reports.report`: the HTML report of one or more runs;
 * :mod:`~t2fpv_bench.reports.agents`: per-agent errors and the paired bootstrap;
 * :mod:`~t2fpv_bench.reports.impute_compare`: two impute directories compared (the paired

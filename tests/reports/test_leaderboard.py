@@ -20,9 +20,16 @@ from t2fpv_bench.dataset.format import BUILDER_VERSION
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import leaderboard as lb
 from t2fpv_bench.reports.baselines import dataset_family
+from t2fpv_bench.reports.groups import BEV_REFERENCE
 from t2fpv_bench.reports.methods import collect_runs, group_methods, method_average
 from t2fpv_bench.reports.protocol import BUDGET_PROFILES, protocol_label
-from t2fpv_bench.reports.submissions import Entry, load_entries, record_entry, write_entry
+from t2fpv_bench.reports.submissions import (
+    Entry,
+    EntryError,
+    load_entries,
+    record_entry,
+    write_entry,
+)
 from t2fpv_bench.training.profiles import PROFILES
 from tests.reports.support import make_run
 
@@ -217,7 +224,7 @@ def test_a_bev_baseline_of_the_same_family_stands_beside_the_sim_groups() -> Non
                                                                  "reference", 0.5)]
         assert by[key].rows[-1].kind == "baseline"  # the sim baseline is ranked, bev is not
         table = lb.ranking_table(by[key])
-        assert table.rows[-1][:4] == [None, f"cv bev {'f' * 64}", "reference", lb.BEV_REFERENCE]
+        assert table.rows[-1][:4] == [None, f"cv bev {'f' * 64}", "reference", BEV_REFERENCE]
     assert by[(HASH_B, "untrained")].references == []  # its own group, nothing beside it
     manifest = {"raw_values": {"a": "1"}, "seed": 0}
 
@@ -351,8 +358,8 @@ def test_the_same_run_twice_is_refused(grid: Path, tmp_path: Path) -> None:
     run = next(iter(sorted(grid.iterdir())))
     rec, name = record_entry(run)
     path = write_entry(rec, tmp_path, name)
-    with pytest.raises(lb.EntryError, match="same predictions file"):
+    with pytest.raises(EntryError, match="same predictions file"):
         write_entry(rec, tmp_path, name + "-copy")
     shutil.copy(path, tmp_path / "copy.json")  # placed by hand
-    with pytest.raises(lb.EntryError, match="are the same run"):
+    with pytest.raises(EntryError, match="are the same run"):
         lb.build_groups(load_entries(tmp_path))
