@@ -32,6 +32,7 @@ def _doc_rows() -> dict[str, list[str]]:
     text = RUNNING.read_text()
     section = text[text.index("\n## Profiles"):]
     section = section[:section.index("\n## ", 1)]
+    section = section.split("\n### ", 1)[0]  # the profile table, not the tables measured below
     for line in section.splitlines():
         m = re.match(r"\| `(\w+)` \|(.*)\|$", line)
         if m:
