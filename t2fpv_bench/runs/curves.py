@@ -159,6 +159,12 @@ def curves_table(curves: list[dict[str, Any]], reference: str | None = None) -> 
     return Table(columns, rows, title=title)
 
 
+def loss_scale(curves: list[dict[str, Any]]) -> str:
+    """The train-loss axis of :func:`curves_png`: ``log``, or ``symlog`` when a loss reaches 0
+    or below (VRNN's and A-VRNN's negative log-likelihood), which a log axis would drop."""
+    return "symlog" if any(p["train_loss"] <= 0 for c in curves for p in c["points"]) else "log"
+
+
 def curves_png(curves: list[dict[str, Any]], title: str = "learning curves") -> bytes:
     """The curves as one PNG: train loss, validation score and learning rate (rows) against
     optimiser steps, one line per (run, fold); deterministic bytes for the same curves."""
@@ -171,8 +177,12 @@ def curves_png(curves: list[dict[str, Any]], title: str = "learning curves") -> 
         label = plain(f"{c['run']} {c['fold']}" + ("" if c["finished"] else " (unfinished)"))
         for ax, key in zip(axes, ("train_loss", "val_score", "lr"), strict=True):
             ax.plot(xs, [p[key] for p in c["points"]], lw=1.2, label=label)
-    axes[0].set_ylabel("train loss")
-    axes[0].set_yscale("log")
+    scale = loss_scale(curves)
+    axes[0].set_ylabel("train loss" + (" (symlog)" if scale == "symlog" else ""))
+    if scale == "symlog":
+        axes[0].set_yscale("symlog", linthresh=1.0)
+    else:
+        axes[0].set_yscale("log")
     axes[1].set_ylabel("validation score\n(minADE or loss, m)")
     axes[2].set_ylabel("learning rate")
     axes[2].set_xlabel("optimiser steps")

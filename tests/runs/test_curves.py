@@ -123,3 +123,15 @@ def test_curves_read_a_result_record_as_committed(tmp_path, capsys) -> None:
     assert cli.main(["curves", str(tmp_path / "bad.json"), "--out",
                      str(tmp_path / "e.png")]) == 2
     assert "not a run's result record" in capsys.readouterr().err
+
+
+def test_a_loss_below_zero_is_drawn_on_a_symlog_axis(tmp_path) -> None:
+    # catches: a log axis that silently drops VRNN's negative losses (the curve would end where
+    # the loss crosses zero)
+    from t2fpv_bench.runs.curves import loss_scale
+
+    run = _run_dir(tmp_path)
+    curves = collect_curves([run])
+    assert loss_scale(curves) == "log"
+    curves[0]["points"][-1]["train_loss"] = -3.0
+    assert loss_scale(curves) == "symlog"
