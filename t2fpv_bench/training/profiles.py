@@ -178,7 +178,8 @@ PROFILES: dict[str, Profile] = {
         "docs/running.md)",
         models={**{name: ModelBudget(epochs=25, lr=lr, warmup_steps=100, lr_decay="cosine")
                    for name, lr in FAST_PEAK_LR.items()},
-                # trained alone (its reference: 50 epochs at a constant 1e-3)
+                # trained alone (its reference: 50 epochs at 3e-3, a tenth of it from epoch 35,
+                # which 12 epochs scale to epoch 9)
                 "egofix": ModelBudget(epochs=12)},
     ),
     "quick": Profile(
