@@ -205,3 +205,76 @@ def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
             gain = f"{seconds_of[base] / seconds:7.2f}" if base in seconds_of else ""
             print(f"{label:12} {gflop:11.3f} {seconds:9.4f} {rate:8.2f} {rate / peak:6.1%} "
                   f"{mm_near:8.1f} {rate / mm_near:8.1%} {gain}")
+
+
+def _step_matmul_shapes(one_step) -> dict[tuple[int, int, int], int]:
+    """``(m, k, n) -> calls`` of every ``mm`` / ``addmm`` one training step makes (forward and
+    backward), read from torch's profiler."""
+    with torch.profiler.profile(record_shapes=True) as prof:
+        one_step()
+    shapes: dict[tuple[int, int, int], int] = {}
+    for e in prof.events():
+        if e.name == "aten::mm" and len(e.input_shapes) >= 2:
+            (m, k), (_, n) = e.input_shapes[0], e.input_shapes[1]
+        elif e.name == "aten::addmm" and len(e.input_shapes) >= 3:
+            (m, k), (_, n) = e.input_shapes[1], e.input_shapes[2]
+        else:
+            continue
+        shapes[(m, k, n)] = shapes.get((m, k, n), 0) + 1
+    return shapes
+
+
+def _shape_seconds(m: int, k: int, n: int) -> float:
+    """Median CPU time of one ``m x k @ k x n`` float32 product, operands hot in cache."""
+    gen = torch.Generator().manual_seed(0)
+    a, b = torch.randn(m, k, generator=gen), torch.randn(k, n, generator=gen)
+    out = torch.empty(m, n)
+    reps = max(5, int(2e7 / (2 * m * k * n)))
+
+    def block() -> None:
+        for _ in range(reps):
+            torch.mm(a, b, out=out)
+
+    return _median_seconds(block, rounds=5, warmup=1) / reps
+
+
+@pytest.mark.benchmark(timer=time.process_time)
+def test_training_step_matmul_ceiling(benchmark, training_batch, capsys, one_thread) -> None:
+    """How near the VRNNs' training step can get to the matmul rate: the step's own matrix
+    products (every ``mm``/``addmm`` shape and count of one step, forward and backward), each
+    timed alone with hot operands, give the time the step cannot go below and the share of the
+    512 x 512 rate it would reach if everything else cost nothing; the rest of the step's time
+    is the other operations (elementwise, LayerNorm, gathers, the optimiser, autograd)."""
+    batch, hist = training_batch
+    a, b, out = _matmul_operands()
+    benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=50, iterations=1, warmup_rounds=2)
+    peak = 2 * MATMUL_SIZE**3 / benchmark.stats.stats.median / 1e9
+    rows = []
+    for name, cls in TODAY.items():
+        torch.manual_seed(0)
+        model = cls().train()
+        one_step = _training_step([model], lambda m=model: m.loss(batch, hist))
+        counter = FlopCounterMode(display=False)
+        with counter:
+            one_step()
+        flops = counter.get_total_flops()
+        shapes = _step_matmul_shapes(one_step)
+        mm_flops = sum(2 * m * k * n * c for (m, k, n), c in shapes.items())
+        mm_s = sum(_shape_seconds(m, k, n) * c for (m, k, n), c in shapes.items())
+        step_s = _median_seconds(one_step, rounds=7)
+        # the profiler saw the same products the flop counter counted (no op missed or doubled)
+        assert mm_flops == pytest.approx(flops, rel=0.02), (name, mm_flops, flops)
+        assert 0 < mm_s < step_s
+        rows.append((name, flops / 1e9, step_s, mm_s))
+        benchmark.extra_info[f"{name}_step_s"] = step_s
+        benchmark.extra_info[f"{name}_matmul_alone_s"] = mm_s
+    with capsys.disabled():
+        print(f"\n1 thread, {AGENTS} agents; float32 {MATMUL_SIZE}x{MATMUL_SIZE} mm: "
+              f"{peak:.1f} GFLOP/s")
+        print(f"{'model':6} {'GFLOP':>6} {'step ms':>8} {'of mm':>6} {'products alone ms':>18} "
+              f"{'ceiling':>8} {'rest ms':>8} {'rest for 50 %':>14}")
+        for name, gflop, step_s, mm_s in rows:
+            need = gflop / (0.5 * peak) - mm_s  # the rest may cost at most this for 50 %
+            print(f"{name:6} {gflop:6.3f} {step_s * 1e3:8.1f} {gflop / step_s / peak:6.1%} "
+                  f"{mm_s * 1e3:18.1f} {gflop / mm_s / peak:8.1%} {(step_s - mm_s) * 1e3:8.1f} "
+                  f"{need * 1e3:14.1f}")

@@ -273,17 +273,28 @@ def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | N
     return out
 
 
+def _corrector_order(corrector: str | None) -> tuple[int, str]:
+    """None first, then CoFE's variants, then the other correctors by name."""
+    if corrector is None:
+        return (0, "")
+    return (1 if corrector.startswith("cofe") else 2, corrector)
+
+
+def _corrector_name(corrector: str | None) -> str:
+    return "none" if corrector is None else DISPLAY.get(corrector, corrector)
+
+
 def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:
-    """(without, with) CoFE pairs: same predictor, imputer and profile."""
+    """(against, with) pairs of methods that share predictor, imputer and profile and differ in
+    the corrector: every corrector against none, and every two correctors against each other
+    (none first, then CoFE's variants, then the others by name: ``with`` is the later one)."""
     pairs = []
     for m in methods:
-        if m.cofe:
-            continue
         for o in methods:
-            if o.cofe and (o.predictor, o.imputer, o.profile) == (m.predictor, m.imputer,
-                                                                  m.profile):
+            if (o.predictor, o.imputer, o.profile) == (m.predictor, m.imputer, m.profile) and \
+                    _corrector_order(m.corrector) < _corrector_order(o.corrector):
                 pairs.append((m, o))
-    return pairs
+    return sorted(pairs, key=lambda p: p[0].corrector is not None)  # against none first
 
 
 def _interval(b: dict[str, Any] | None) -> str:
@@ -292,17 +303,20 @@ def _interval(b: dict[str, Any] | None) -> str:
 
 def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
                 unit: str = DEFAULT_CLUSTER) -> tuple[Table, list[dict[str, Any]]]:
-    """The CoFE effect per combination: minADE with CoFE minus without, paired over the same
-    test agents and the same seeds, with a bootstrap interval (coverage
-    :data:`~t2fpv_bench.reports.agents.LEVEL`) that resamples clusters of test rows (``unit``,
-    one of :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
+    """A corrector's effect per combination: minADE of ``with`` minus ``against`` (no corrector
+    or another one, :func:`cofe_pairs`), paired over the same test agents and the same seeds,
+    with a bootstrap interval (coverage :data:`~t2fpv_bench.reports.agents.LEVEL`) that
+    resamples clusters of test rows (``unit``, one of
+    :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
     ``agents``).  Each item of the data names the pair: ``predictor``, ``imputer``,
-    ``corrector`` (the label of the one with), ``profile``, the methods' keys ``without`` and
-    ``with``, and the paired ``seeds``."""
-    t = Table(["predictor", "imputer", "profile", "seeds paired", *FOLDS, "Avg"],
-              title="CoFE effect: minADE with minus without CoFE (m), mean "
+    ``corrector`` (the label of the one with), ``against`` (the other one's corrector label, None
+    for none), ``profile``, the methods' keys ``without`` and ``with``, and the paired
+    ``seeds``."""
+    t = Table(["predictor", "imputer", "profile", "with", "against", "seeds paired", *FOLDS,
+               "Avg"],
+              title="Corrector effect: minADE of 'with' minus 'against' (m), mean "
               f"[{level_label()} interval]")
-    t.align = ["l", "l", "l", "l", *["r"] * (len(FOLDS) + 1)]
+    t.align = ["l", "l", "l", "l", "l", "l", *["r"] * (len(FOLDS) + 1)]
     data = []
     for without, with_ in pairs:
         seeds = sorted(set(without.seeds) & set(with_.seeds))
@@ -325,7 +339,8 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
             cells += [_interval(boot["folds"].get(f)) for f in FOLDS]
             cells.append(_interval(boot["average"]))
             data.append({"predictor": without.predictor, "imputer": without.imputer,
-                         "corrector": with_.corrector, "profile": without.profile,
+                         "corrector": with_.corrector, "against": without.corrector,
+                         "profile": without.profile,
                          "without": without.key, "with": with_.key, "seeds": seeds, **boot})
         else:
             means = {f: float(np.mean(v[0])) for f, v in diffs.items()}
@@ -333,13 +348,15 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
             cells.append(f"{np.mean(list(means.values())):+.3f}" if len(means) > 1 else "-")
         t.add(DISPLAY.get(without.predictor, without.predictor),
               DISPLAY.get(without.imputer, without.imputer), without.profile,
+              _corrector_name(with_.corrector), _corrector_name(without.corrector),
               ",".join(map(str, seeds)) or "-", *cells)
     if agents is None:
         t.notes.append("differences of the recorded means only; the paired bootstrap needs "
                        "--dataset")
     else:
         t.notes.append(
-            "negative: CoFE lowers the error. Mean of the per-agent differences over the paired "
+            "negative: 'with' lowers the error against 'against'. Mean of the per-agent "
+            "differences over the paired "
             f"seeds; the interval resamples {UNIT_TEXT[unit]} and, with several seeds, the "
             f"seeds ({BOOTSTRAP_SAMPLES:,} draws); Avg resamples every fold and averages the "
             "fold means")

@@ -65,7 +65,7 @@ def test_cofe_effect_is_paired_over_agents_with_an_interval(built, grid, tiny_re
     assert eth["mean"] == pytest.approx(float(d.mean()))
     assert eth["lo"] < eth["mean"] < eth["hi"] < 0  # CoFE helps, the interval excludes 0
     assert eth["hi"] - eth["lo"] < 0.05
-    assert "CoFE effect" in html and f"{eth['mean']:+.3f} [" in html
+    assert "Corrector effect" in html and f"{eth['mean']:+.3f} [" in html
 
 
 def test_bootstrap_is_deterministic_and_covers_the_spread() -> None:
@@ -83,7 +83,7 @@ def test_bootstrap_is_deterministic_and_covers_the_spread() -> None:
 
 def test_page_has_every_section_and_inline_svg_only(built) -> None:
     ctx, html = built
-    for section in ("Table III", "CoFE effect", "miss rate @2 m", "Ego vs detections",
+    for section in ("Table III", "Corrector effect", "miss rate @2 m", "Ego vs detections",
                     "missing-history slice", "History error before and after", "Dataset card",
                     "beside the paper&#39;s Table IV", "Provenance", "test scene hotel:3"):
         assert section in html, section
@@ -308,7 +308,7 @@ def test_no_paper_number_beside_a_partial_average(built) -> None:
 def test_every_table_is_exported_with_three_decimals(built) -> None:
     ctx, _ = built
     titles = [t.title for t in ctx["tables"]]
-    for want in ("runs in the report", "Table III layout", "per fold", "CoFE effect",
+    for want in ("runs in the report", "Table III layout", "per fold", "Corrector effect",
                  "miss rate", "ego vs detections", "missing history", "history error"):
         assert any(want in t for t in titles), want
     text = "\n".join(t.cell(v) for t in ctx["tables"] for r in t.rows for v in r)
@@ -325,7 +325,7 @@ def test_report_command_prints_every_table(grid, tiny_report_ds, tmp_path, capsy
     assert cli.main(["report", str(grid), "--dataset", str(tiny_report_ds), "--out",
                      str(tmp_path / "r.html"), "--format", "csv"]) == 0
     out = capsys.readouterr().out
-    for title in ("runs in the report", "Table III layout", "per fold", "CoFE effect",
+    for title in ("runs in the report", "Table III layout", "per fold", "Corrector effect",
                   "by fraction of missing history points", "history error"):
         assert any(line.strip('"').startswith(title) or title in line.split(",")[0]
                    for line in out.splitlines()), title
