@@ -64,3 +64,15 @@ def test_grid_choices_are_the_grids_own() -> None:
 
     assert command.COFE_CHOICES == tuple(COFE_SETTINGS)
     assert command.EXECUTOR_CHOICES == tuple(EXECUTORS)
+
+
+def test_submit_help_names_every_profile(capsys) -> None:
+    # Catches: a hand-written list of profiles in the help that misses a profile added later
+    # (it once said "paper, quick, smoke" after `fast` existed).
+    from t2fpv_bench.cli import build_parser
+    from t2fpv_bench.training.profiles import PROFILES
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["submit", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"({', '.join(PROFILES)};" in text

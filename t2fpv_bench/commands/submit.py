@@ -29,6 +29,7 @@ import json
 
 from t2fpv_bench.commands import add_output_arguments
 from t2fpv_bench.tables import Table
+from t2fpv_bench.training.profiles import PROFILES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,8 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--meta", action="append", metavar="KEY=VALUE",
                    help="free-form facts about the entry (repeatable): paper, code, ...")
     p.add_argument("--profile", default=None, metavar="NAME",
-                   help="the runner's profile the predictions were trained under (paper, "
-                   "quick, smoke; default paper, the paper's protocol), or custom with --budget")
+                   help="the runner's profile the predictions were trained under ("
+                   f"{', '.join(PROFILES)}; default paper, the paper's protocol), or custom with "
+                   "--budget")
     p.add_argument("--budget", default=None, metavar="TEXT",
                    help="--profile custom: the training budget in words")
     p.add_argument("--baseline", action="store_true",
