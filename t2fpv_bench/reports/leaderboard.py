@@ -51,6 +51,7 @@ from t2fpv_bench.reports.paper import PAPER_TABLE_III, cell_name, faithful_cell,
 from t2fpv_bench.reports.submissions import Entry, plugin_label
 from t2fpv_bench.reports.table3 import Cell, table3_layout
 from t2fpv_bench.tables import Table, md_escape
+from t2fpv_bench.training.profiles import view_differences
 
 #: Files :func:`write_leaderboard` writes.
 OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard.json",
@@ -178,9 +179,13 @@ def stored_table(group: Group) -> Table:
             table.add(r.name, e.path.name, e.kind, e.seed, e.submitted or "not recorded",
                       e.package_version or "-", f"builder {builder}, {e.dataset_hash[:12]}",
                       _git(e), _meta_text(e.meta))
-            if not definitions_agree(e.profile_definition, group.profile_definition):
+            if e.profile == group.profile and not definitions_agree(
+                    e.profile_definition, group.profile_definition):
+                differs = view_differences(e.profile_definition, group.profile_definition)
+                none = " (None: each model's reference setting)" if any(
+                    "None" in d for d in differs) else ""
                 table.notes.append(f"{e.path.name}: profile {e.profile} defined otherwise "
-                                   f"({e.profile_definition.get('description', '')})")
+                                   f"(this entry / the group: {'; '.join(differs)}){none}")
     return table
 
 

@@ -158,13 +158,21 @@ def profile_view(definition: Mapping[str, Any],
     return out
 
 
-def views_agree(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
-    """Whether two :func:`profile_view` s describe the same training: every field but
-    ``models`` equal, and the settings of every model named in both equal."""
+def view_differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """What two :func:`profile_view` s disagree on, one item per field (``epochs: 100 / None``)
+    and per model named in both (``models.sgnet``); ``description`` is words about the
+    settings, not a setting, and a view without ``models`` has none."""
     ma, mb = a.get("models") or {}, b.get("models") or {}
-    rest_a = {k: v for k, v in a.items() if k != "models"}
-    rest_b = {k: v for k, v in b.items() if k != "models"}
-    return rest_a == rest_b and all(ma[k] == mb[k] for k in set(ma) & set(mb))
+    out = [f"{k}: {a.get(k)!r} / {b.get(k)!r}" for k in sorted(set(a) | set(b))
+           if k not in ("models", "description") and a.get(k) != b.get(k)]
+    return out + [f"models.{k}" for k in sorted(set(ma) & set(mb)) if ma[k] != mb[k]]
+
+
+def views_agree(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Whether two :func:`profile_view` s describe the same training: every setting but
+    ``models`` equal, and the settings of every model named in both equal
+    (:func:`view_differences` finds nothing)."""
+    return not view_differences(a, b)
 
 
 def deviation(reference: StageSettings, actual: StageSettings) -> dict[str, dict[str, Any]]:

@@ -31,7 +31,7 @@ from t2fpv_bench.reports.submissions import (
     write_entry,
 )
 from t2fpv_bench.training.profiles import PROFILES
-from tests.reports.support import make_run
+from tests.reports.support import cell_entry, make_run
 
 REPO = Path(__file__).resolve().parents[2]
 HASH_A, HASH_B = "a" * 64, "b" * 64
@@ -363,3 +363,23 @@ def test_the_same_run_twice_is_refused(grid: Path, tmp_path: Path) -> None:
     shutil.copy(path, tmp_path / "copy.json")  # placed by hand
     with pytest.raises(EntryError, match="are the same run"):
         lb.build_groups(load_entries(tmp_path))
+
+
+def test_a_profile_defined_otherwise_names_what_differs() -> None:
+    from t2fpv_bench.training.profiles import PROFILES
+
+    paper = PROFILES["paper"].to_dict()
+    old = {**paper, "epochs": 100, "description": "older words"}
+    a, b = cell_entry("sgnet", "linear", False, 1.0), cell_entry("vrnn", "linear", False, 1.2)
+    a.profile_definition, b.profile_definition = old, {**paper}
+    base = _entry("linear + cv (harness baseline)", 1.5, profile="untrained", kind="baseline",
+                  method="baseline:linear+cv", dataset="a" * 64)
+    base.profile_definition = {"name": "untrained", "epochs": None}
+    (group, *_) = [g for g in lb.build_groups([a, b, base]) if g.profile == "paper"]
+    notes = lb.stored_table(group).notes
+    # Catches: the note without the field that differs; the baseline (another profile by
+    # design) flagged as a paper entry defined otherwise; words (description) counted.
+    assert notes == [f"{b.path.name}: profile paper defined otherwise (this entry / the group: "
+                     "epochs: None / 100) (None: each model's reference setting)"]
+    b.profile_definition = {**old, "description": "other words"}
+    assert lb.stored_table(lb.build_groups([a, b])[0]).notes == []

@@ -20,6 +20,7 @@ from t2fpv_bench.training.profiles import (
     deviation,
     get_profile,
     profile_view,
+    view_differences,
     views_agree,
 )
 
@@ -169,3 +170,7 @@ def test_a_profile_view_holds_what_bears_on_the_run() -> None:
     assert not views_agree(vr, profile_view(other, ["linear", "vrnn"]))
     assert not views_agree(sg, profile_view({**fast, "max_val_scenes": 5}, ["sgnet"]))
     assert profile_view(fast)["models"] == fast["models"]  # no names: every model
+    # catches: the description (words) compared, a differing field left out of the list
+    assert views_agree(sg, {**sg, "description": "other words"})
+    assert view_differences(sg, {**sg, "epochs": 3}) == ["epochs: 25 / 3"]
+    assert view_differences(vr, profile_view(other, ["vrnn"])) == ["models.vrnn"]
