@@ -167,18 +167,38 @@ def _meta_text(meta: dict[str, str]) -> str:
     return "; ".join(f"{k}={v}" for k, v in sorted(meta.items())) or "-"
 
 
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h"
+
+
+def _compute_text(e: Entry) -> str:
+    """A run's cost in words: ``train 1.52 h + test 0.31 h (1 thread, cpu)``, with the
+    imputer's stage where it trained; ``-`` for other entries."""
+    c = e.compute
+    if c is None:
+        return "-"
+    parts = ([f"imputer {_hours(c['imputer_s'])}"] if c.get("imputer_s") else []) + [
+        f"train {_hours(c['train_s'])}", f"test {_hours(c['test_s'])}"]
+    threads = c.get("threads")
+    where = ", ".join(x for x in (
+        None if threads is None else f"{threads} thread{'s' if threads != 1 else ''}",
+        c.get("device")) if x)
+    return " + ".join(parts) + (f" ({where})" if where else "")
+
+
 def stored_table(group: Group) -> Table:
     """What each entry of the group stores: file, kind, seed, submission date, harness
-    version, dataset version (builder and hash), git commit (dirty flag) and ``--meta``."""
+    version, dataset version (builder and hash), git commit (dirty flag), wall time (a run's
+    train and test time over its folds) and ``--meta``."""
     table = Table(["entry", "file", "kind", "seed", "submitted", "harness", "dataset",
-                   "git commit", "meta"], title="What the entries store",
-                  align=["l"] * 9)
+                   "git commit", "wall time", "meta"], title="What the entries store",
+                  align=["l"] * 10)
     for r in group.rows:
         for e in r.entries:
             builder = "?" if e.builder_version is None else e.builder_version
             table.add(r.name, e.path.name, e.kind, e.seed, e.submitted or "not recorded",
                       e.package_version or "-", f"builder {builder}, {e.dataset_hash[:12]}",
-                      _git(e), _meta_text(e.meta))
+                      _git(e), _compute_text(e), _meta_text(e.meta))
             if e.profile == group.profile and not definitions_agree(
                     e.profile_definition, group.profile_definition):
                 differs = view_differences(e.profile_definition, group.profile_definition)

@@ -116,7 +116,8 @@ class Entry:
     ``builder_version`` is the dataset builder's (None where not recorded); ``submitted``,
     ``profile_definition``, ``git_commit`` and ``git_dirty`` are None where the file has none;
     ``family`` is a baseline's dataset family (:func:`~t2fpv_bench.reports.baselines.
-    dataset_family`).
+    dataset_family`). ``compute`` is a run record's cost over its folds (:func:`run_compute`),
+    None for other entries.
     """
 
     name: str
@@ -140,6 +141,7 @@ class Entry:
     git_commit: str | None = None
     git_dirty: bool | None = None
     family: str | None = None
+    compute: dict[str, Any] | None = None
 
     @property
     def fold_set(self) -> tuple[str, ...]:
@@ -434,7 +436,21 @@ def _from_record(rec: dict[str, Any], path: Path) -> Entry:
         profile_definition=profile_view(rec["profile"], plugin_names(rec)),
         git_commit=code.get("git_commit"),
         git_dirty=code.get("git_dirty"),
+        compute=run_compute(rec),
     )
+
+
+def run_compute(rec: dict[str, Any]) -> dict[str, Any]:
+    """What a run record's folds cost, summed over them: ``train_s`` (the corrector and
+    predictor stages), ``imputer_s`` (a trained imputer's stage), ``test_s`` (inference and
+    scoring), with the ``threads`` and ``device`` they ran on (None where not recorded)."""
+    folds = rec["folds"].values()
+    env = rec.get("environment") or {}
+    return {"train_s": float(sum(f.get("train_time_s", 0.0) for f in folds)),
+            "imputer_s": float(sum((f.get("imputer_stage") or {}).get("train_time_s", 0.0)
+                                   for f in folds)),
+            "test_s": float(sum(f.get("test_time_s", 0.0) for f in folds)),
+            "threads": env.get("threads"), "device": rec.get("device", env.get("device"))}
 
 
 def plugin_label(plugin: dict[str, Any] | None, options: dict[str, Any] | None) -> str:

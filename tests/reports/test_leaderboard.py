@@ -383,3 +383,23 @@ def test_a_profile_defined_otherwise_names_what_differs() -> None:
                      "epochs: None / 100) (None: each model's reference setting)"]
     b.profile_definition = {**old, "description": "other words"}
     assert lb.stored_table(lb.build_groups([a, b])[0]).notes == []
+
+
+def test_a_run_entry_says_what_it_cost(subs: Path) -> None:
+    entries = load_entries(subs)
+    run = next(e for e in entries if e.kind == "run")
+    rec = json.loads(run.path.read_text())
+    folds = rec["folds"].values()
+    # Catches: one fold's time taken for the run's, train and test swapped, a baseline or an
+    # external entry given a cost it never recorded.
+    assert run.compute["train_s"] == pytest.approx(sum(f["train_time_s"] for f in folds))
+    assert run.compute["test_s"] == pytest.approx(sum(f["test_time_s"] for f in folds))
+    assert _entry("ext", 0.9).compute is None
+    run.compute = {"train_s": 5472.0, "imputer_s": 0.0, "test_s": 1116.0, "threads": 1,
+                   "device": "cpu"}
+    (group,) = [g for g in lb.build_groups([run]) if g.rows]
+    row = next(r for r in lb.stored_table(group).rows if r[1] == run.path.name)
+    assert row[-2] == "train 1.52 h + test 0.31 h (1 thread, cpu)"
+    run.compute = {**run.compute, "imputer_s": 1800.0, "threads": 2}
+    row = next(r for r in lb.stored_table(lb.build_groups([run])[0]).rows)
+    assert row[-2] == "imputer 0.50 h + train 1.52 h + test 0.31 h (2 threads, cpu)"
