@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json or args.format == "json":
         print(json.dumps({"out": str(args.out), "summary": ctx["summary"].to_dict(),
                           "cofe_effect": ctx["cofe_data"],
+                          "history_effect": ctx["history_effect_data"],
                           "comparison": ctx["comparison_data"],
                           "tables": [t.to_dict() for t in ctx["tables"]]},
                          sort_keys=True, allow_nan=False))

@@ -27,6 +27,7 @@ from t2fpv_bench import __version__
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import figures
 from t2fpv_bench.reports.agents import DEFAULT_CLUSTER, read_histories
+from t2fpv_bench.reports.history_effect import history_effect
 from t2fpv_bench.reports.html import HtmlTable, render, write_page
 from t2fpv_bench.reports.methods import (
     Method,
@@ -200,7 +201,10 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                           f"is {dataset.content_hash[:12]}")
     agents = AgentCache(dataset) if dataset is not None else None
     miss = miss_rates(methods, agents) if agents is not None else {}
-    cofe_t, cofe_data = cofe_effect(cofe_pairs(methods), agents, unit)
+    pairs = cofe_pairs(methods)
+    cofe_t, cofe_data = cofe_effect(pairs, agents, unit)
+    hist_t, hist_data = (history_effect(pairs, agents, unit) if agents is not None and pairs
+                         else (None, []))
     present = [f for f in FOLDS if any(f in m.common_folds for m in methods)]
     bars = [(f"{m.label} ({m.profile})" if len({x.profile for x in methods}) > 1 else m.label,
              {**{f: _stat(m.fold_values(f, _test("min_ade"))) for f in m.common_folds},
@@ -250,6 +254,9 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "table3": [t.context() for t in layout],
         "table3_folds": [t.context() for t in per_fold],
         "cofe": HtmlTable(cofe_t, id="cofe").context() if cofe_t.rows else None,
+        "history_effect": HtmlTable(hist_t, id="history-effect").context()
+        if hist_t is not None and hist_t.rows else None,
+        "history_effect_data": hist_data,
         "comparison": [HtmlTable(t, id=f"compare-{i + 1}").context()
                        for i, t in enumerate(compare_t)],
         "comparison_notes": comparison_notes,
@@ -260,7 +267,8 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "cofe_data": cofe_data,
         "comparison_data": compared_,
         "tables": [summary_table(methods), *(t.table for t in layout),
-                   *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []), *compare_t,
+                   *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []),
+                   *([hist_t] if hist_t is not None and hist_t.rows else []), *compare_t,
                    tables["errors"], tables["ego"], tables["slices"], tables["history"]],
         "configs": [{"run": r.record["run"], "json": json.dumps(
             {k: r.record[k] for k in ("plugins", "plugin_config", "plugin_options", "profile",
@@ -285,5 +293,6 @@ def write_report(paths: list[str | Path], out: str | Path, dataset: Any = None,
     ctx = build_report(paths, dataset, scenes, title, unit)
     write_page(out, render("report.html", **{k: v for k, v in ctx.items()
                                             if k not in ("summary", "cofe_data", "tables",
-                                                         "comparison_data")}))
+                                                         "comparison_data",
+                                                         "history_effect_data")}))
     return ctx

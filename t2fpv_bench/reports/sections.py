@@ -280,7 +280,8 @@ def _corrector_order(corrector: str | None) -> tuple[int, str]:
     return (1 if corrector.startswith("cofe") else 2, corrector)
 
 
-def _corrector_name(corrector: str | None) -> str:
+def corrector_name(corrector: str | None) -> str:
+    """A method's corrector as a table shows it (``none`` without one)."""
     return "none" if corrector is None else DISPLAY.get(corrector, corrector)
 
 
@@ -297,7 +298,8 @@ def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:
     return sorted(pairs, key=lambda p: p[0].corrector is not None)  # against none first
 
 
-def _interval(b: dict[str, Any] | None) -> str:
+def interval_text(b: dict[str, Any] | None) -> str:
+    """``+0.012 [-0.003, +0.027]``: a bootstrap result's mean and interval (``-`` for None)."""
     return "-" if b is None else f"{b['mean']:+.3f} [{b['lo']:+.3f}, {b['hi']:+.3f}]"
 
 
@@ -336,8 +338,8 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
             diffs[f] = (d, agents.get(runs[0][0], f).clusters(unit))
         if agents is not None and diffs:
             boot = bootstrap_mean(diffs, unit=unit)
-            cells += [_interval(boot["folds"].get(f)) for f in FOLDS]
-            cells.append(_interval(boot["average"]))
+            cells += [interval_text(boot["folds"].get(f)) for f in FOLDS]
+            cells.append(interval_text(boot["average"]))
             data.append({"predictor": without.predictor, "imputer": without.imputer,
                          "corrector": with_.corrector, "against": without.corrector,
                          "profile": without.profile,
@@ -348,7 +350,7 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
             cells.append(f"{np.mean(list(means.values())):+.3f}" if len(means) > 1 else "-")
         t.add(DISPLAY.get(without.predictor, without.predictor),
               DISPLAY.get(without.imputer, without.imputer), without.profile,
-              _corrector_name(with_.corrector), _corrector_name(without.corrector),
+              corrector_name(with_.corrector), corrector_name(without.corrector),
               ",".join(map(str, seeds)) or "-", *cells)
     if agents is None:
         t.notes.append("differences of the recorded means only; the paired bootstrap needs "
