@@ -20,7 +20,7 @@ from scipy.stats import spearmanr
 from t2fpv_bench.metrics import history_distances
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.agents import bootstrap_mean, level_label
-from t2fpv_bench.reports.methods import Method
+from t2fpv_bench.reports.methods import Method, paired_runs, paired_seeds
 from t2fpv_bench.reports.paper import DISPLAY
 from t2fpv_bench.reports.sections import UNIT_TEXT, corrector_name, interval_text
 from t2fpv_bench.tables import Table
@@ -79,14 +79,12 @@ def history_effect(pairs: list[tuple[Method, Method]], agents: Any, unit: str
     t.align = ["l"] * 6 + ["r"] * 5
     data = []
     for against, with_ in pairs:
-        seeds = sorted(set(against.seeds) & set(with_.seeds))
+        seeds = paired_seeds(against, with_)
         folds: dict[str, dict[str, Any]] = {}
         parts: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {
             "hist": {}, "ade_missing": {}, "ade_complete": {}}
         for f in FOLDS:
-            runs = [(next(r for r in against.runs if r.seed == s),
-                     next(r for r in with_.runs if r.seed == s)) for s in seeds]
-            runs = [(a, b) for a, b in runs if f in a.folds and f in b.folds]
+            runs = paired_runs(against, with_, f)
             if not runs:
                 continue
             got = _fold_pair(agents, runs, f, unit)

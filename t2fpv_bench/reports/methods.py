@@ -109,6 +109,19 @@ def collect_runs(paths: list[str | Path]) -> list[Run]:
     return runs
 
 
+def paired_seeds(a: Method, b: Method) -> list[int]:
+    """The seeds both methods ran, sorted."""
+    return sorted(set(a.seeds) & set(b.seeds))
+
+
+def paired_runs(a: Method, b: Method, fold: str) -> list[tuple[Run, Run]]:
+    """``(run of a, run of b)`` per paired seed (:func:`paired_seeds`) where both finished
+    ``fold``."""
+    runs = [(next(r for r in a.runs if r.seed == s), next(r for r in b.runs if r.seed == s))
+            for s in paired_seeds(a, b)]
+    return [(x, y) for x, y in runs if fold in x.folds and fold in y.folds]
+
+
 def group_methods(runs: list[Run]) -> list[Method]:
     """Pool runs into methods (ordered by predictor, imputer, CoFE, profile); a seed given twice
     for one method is an error."""

@@ -27,6 +27,8 @@ from t2fpv_bench.reports.methods import (
     _stat,
     _test,
     method_average,
+    paired_runs,
+    paired_seeds,
 )
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, faithful_cell
 from t2fpv_bench.reports.table3 import Cell, table3_layout
@@ -321,13 +323,11 @@ def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
     t.align = ["l", "l", "l", "l", "l", "l", *["r"] * (len(FOLDS) + 1)]
     data = []
     for without, with_ in pairs:
-        seeds = sorted(set(without.seeds) & set(with_.seeds))
+        seeds = paired_seeds(without, with_)
         cells: list[Any] = []
         diffs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for f in FOLDS:
-            runs = [(next(r for r in without.runs if r.seed == s),
-                     next(r for r in with_.runs if r.seed == s)) for s in seeds]
-            runs = [(a, b) for a, b in runs if f in a.folds and f in b.folds]
+            runs = paired_runs(without, with_, f)
             if not runs:
                 continue
             if agents is None:
