@@ -57,6 +57,7 @@ from t2fpv_bench.reports.sections import (
     errors_table,
     history_table,
     miss_rates,
+    position_table,
     provenance_table,
     slices_table,
     summary_table,
@@ -241,7 +242,9 @@ def build_report(paths: list[str | Path], dataset: Any = None,
     layout = table3_layout_tables(methods)
     per_fold = table3_tables(methods)
     tables = {"ego": ego_table(methods), "slices": slices_table(methods),
-              "history": history_table(methods, agents), "errors": errors_table(methods, miss),
+              "history": history_table(methods, agents),
+              "positions": position_table(methods, agents),
+              "errors": errors_table(methods, miss),
               "provenance": provenance_table(runs)}
     profiles = sorted({m.profile for m in methods})
     ctx: dict[str, Any] = {
@@ -269,7 +272,8 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "tables": [summary_table(methods), *(t.table for t in layout),
                    *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []),
                    *([hist_t] if hist_t is not None and hist_t.rows else []), *compare_t,
-                   tables["errors"], tables["ego"], tables["slices"], tables["history"]],
+                   tables["errors"], tables["ego"], tables["slices"], tables["history"],
+                   *([tables["positions"]] if tables["positions"].rows else [])],
         "configs": [{"run": r.record["run"], "json": json.dumps(
             {k: r.record[k] for k in ("plugins", "plugin_config", "plugin_options", "profile",
                                       "training", "environment") if k in r.record},

@@ -173,19 +173,16 @@ def slices_table(methods: list[Method]) -> Table:
     return t
 
 
-def history_table(methods: list[Method], agents: AgentCache | None = None) -> Table:
-    """History error (mean distance to the GT history, metres) of the imputed history and of
-    the final one (after the corrector), over all points and over the missing ones, with one
-    definition: over the detection rows, as `impute` reports it
-    (:func:`~t2fpv_bench.metrics.detection_history_error`), computed from the runs' recorded
-    histories (needs ``agents``).  Without them, or for a run that recorded no histories, the
-    record's own numbers are shown, which average over every row (ego rows included), and the
-    title says so."""
+def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, str]]
+                    ) -> tuple[list[float | None], bool]:
+    """The history error of ``m`` at ``keys`` (``(stage, key)``: stage ``imputed`` or
+    ``final``, key a :func:`~t2fpv_bench.metrics.history_error` key), mean over seeds, then
+    over the common folds: over detection rows from the recorded histories where ``agents``
+    and the histories are there (second value True), else the records' own numbers (over every
+    row)."""
     from t2fpv_bench.metrics import detection_history_error
 
-    keys = [(s, k) for s in ("imputed", "final") for k in ("all", "missing")]
-
-    def detection(m: Method) -> list[float | None] | None:
+    def detection() -> list[float | None] | None:
         if agents is None:
             return None
         per_fold: list[list[float | None]] = []
@@ -204,21 +201,35 @@ def history_table(methods: list[Method], agents: AgentCache | None = None) -> Ta
         return [None if not per_fold or any(v[i] is None for v in per_fold) else
                 float(np.mean([v[i] for v in per_fold])) for i in range(len(keys))]
 
-    rows = []
-    for m in methods:
-        vals = detection(m)
-        rows.append((m, vals if vals is not None else [_avg_over_folds(
-            m, lambda fr, s=s, k=k: fr["history_error"][s].get(k)) for s, k in keys],
-            vals is not None))
-    over = {ok for *_, ok in rows}
-    what = ("over detection rows, as impute reports it" if over == {True} else
+    vals = detection()
+    if vals is not None:
+        return vals, True
+    return [_avg_over_folds(m, lambda fr, s=s, k=k: fr["history_error"][s].get(k))
+            for s, k in keys], False
+
+
+def _rows_what(over: set[bool]) -> str:
+    return ("over detection rows, as impute reports it" if over == {True} else
             "over all rows, ego rows included (the run records' numbers)" if over == {False}
             else "over detection rows where the run recorded its histories, else over all "
             "rows (column 'rows')")
+
+
+def history_table(methods: list[Method], agents: AgentCache | None = None) -> Table:
+    """History error (mean distance to the GT history, metres) of the imputed history and of
+    the final one (after the corrector), over all points and over the missing ones, with one
+    definition: over the detection rows, as `impute` reports it
+    (:func:`~t2fpv_bench.metrics.detection_history_error`), computed from the runs' recorded
+    histories (needs ``agents``).  Without them, or for a run that recorded no histories, the
+    record's own numbers are shown, which average over every row (ego rows included), and the
+    title says so."""
+    keys = [(s, k) for s in ("imputed", "final") for k in ("all", "missing")]
+    rows = [(m, *_history_values(m, agents, keys)) for m in methods]
+    over = {ok for *_, ok in rows}
     cols = ["method", "profile", "imputed all", "imputed missing", "final all",
             "final missing", "change (missing)"] + (["rows"] if len(over) > 1 else [])
-    t = Table(cols, title=f"history error before and after correction, {what} (metres; mean "
-              "over seeds, then over folds)")
+    t = Table(cols, title=f"history error before and after correction, {_rows_what(over)} "
+              "(metres; mean over seeds, then over folds)")
     for m, vals, ok in rows:
         change = None if vals[1] is None or vals[3] is None else vals[3] - vals[1]
         extra = [("detections" if ok else "all")] if len(over) > 1 else []
@@ -227,6 +238,38 @@ def history_table(methods: list[Method], agents: AgentCache | None = None) -> Ta
         t.notes.append("over all rows the 'all' columns are diluted by the ego rows (complete "
                        "histories); pass --dataset, with runs that recorded histories/, for "
                        "the detection rows")
+    return t
+
+
+#: Where a missing point lies in its row (:func:`~t2fpv_bench.metrics.history_positions`).
+POSITION_KEYS = {"before_first": "before first", "between": "between",
+                 "after_last": "after last"}
+
+
+def position_table(methods: list[Method], agents: AgentCache | None = None) -> Table:
+    """History error of the missing points by where they lie in their row (before the first
+    observed point, inside a gap, after the last one): imputed, final (after the corrector)
+    and the change, for every method with a corrector; rows and averaging as
+    :func:`history_table`."""
+    keys = [(s, k) for k in POSITION_KEYS for s in ("imputed", "final")]
+    rows = [(m, *_history_values(m, agents, keys)) for m in methods if m.cofe]
+    over = {ok for *_, ok in rows}
+    cols = ["method", "profile"] + [f"{name} {what}" for name in POSITION_KEYS.values()
+                                    for what in ("imputed", "final", "change")]
+    t = Table(cols + (["rows"] if len(over) > 1 else []),
+              title="history error of the missing points by their place in the row, before and "
+              f"after correction, {_rows_what(over or {True})} (metres; mean over seeds, then "
+              "over folds)")
+    for m, vals, ok in rows:
+        cells: list[Any] = []
+        for i in range(0, len(vals), 2):
+            imp, fin = vals[i], vals[i + 1]
+            cells += [imp, fin, None if imp is None or fin is None else fin - imp]
+        t.add(m.label, m.profile, *cells, *([("detections" if ok else "all")]
+                                           if len(over) > 1 else []))
+    t.notes.append("before first: missing points before the row's first observed one "
+                   "(extrapolated backwards); between: inside a gap; after last: after its "
+                   "last observed point (extrapolated forwards)")
     return t
 
 

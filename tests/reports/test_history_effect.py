@@ -83,3 +83,49 @@ def test_history_and_prediction_changes_per_row_group(grid, tiny_report_ds, tmp_
     html = (tmp_path / "r.html").read_text()
     assert "Does a better history give a better prediction?" in html
     assert f"{item['folds']['eth']['ade_missing']['mean']:+.3f} [" in html
+
+
+class _Split:
+    def __init__(self, arrays: dict[str, np.ndarray]):
+        self.arrays = arrays
+
+    def scored(self, subset):
+        return self
+
+
+class _Agents:
+    """The part of AgentCache the history tables read: split arrays and recorded histories."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], hist: dict[str, np.ndarray]):
+        self.dataset = type("D", (), {"split": lambda _, fold, part: _Split(arrays)})()
+        self._hist = hist
+
+    def histories(self, run, fold):
+        return self._hist
+
+
+def test_position_table_splits_the_missing_points_by_place() -> None:
+    from t2fpv_bench.metrics import history_positions
+    from t2fpv_bench.reports.methods import Method, Run
+    from t2fpv_bench.reports.sections import position_table
+
+    valid = np.ones((4, 8), dtype=bool)
+    valid[0, :2] = False  # before the first observed point
+    valid[1, 3:5] = False  # a gap
+    valid[2, 6:] = False  # after the last observed point
+    is_ego = np.array([False, False, False, True])
+    gt = np.zeros((4, 8, 2), dtype=np.float32)
+    pos = history_positions(valid)
+    imputed, final = gt.copy(), gt.copy()
+    imputed[..., 0] += np.where(pos > 0, 1.0, 0.0)
+    final[..., 0] += np.select([pos == 1, pos == 2, pos == 3], [0.1, 0.2, 0.3], 0.0)
+    agents = _Agents({"gt_hist": gt, "valid": valid, "is_ego": is_ego},
+                     {"imputed": imputed, "final": final})
+    run = Run(Path("r"), {"seed": 1, "folds": {"eth": {"scored_subset": None}}})
+    corrected = Method("k", "vrnn", "linear", "cofe", "fast", [run])
+    plain = Method("k0", "vrnn", "linear", None, "fast", [run])
+    (row,) = position_table([plain, corrected], agents).rows  # only methods with a corrector
+    # Catches: the places swapped (before first vs after last), imputed and final swapped, the
+    # change's sign flipped, a method without a corrector listed.
+    assert row[:2] == ["linear + cofe + vrnn", "fast"]
+    assert row[2:] == pytest.approx([1.0, 0.1, -0.9, 1.0, 0.2, -0.8, 1.0, 0.3, -0.7])
