@@ -59,6 +59,12 @@ OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard
 
 
 
+def _row_profile(r: Any, group: Group) -> str:
+    """The profile a row's entries were made under: the group's, but ``untrained`` for the
+    harness baseline that every group of its dataset shows."""
+    return r.entries[0].profile if r.entries else group.profile
+
+
 def ranking_table(group: Group, wide: bool = False) -> Table:
     """The group's ranking.  Compact (``wide=False``): one ``minADE/minFDE`` text cell per
     fold; wide: numeric ``<fold> minADE`` and ``<fold> minFDE`` columns (CSV, JSON).  A
@@ -78,7 +84,7 @@ def ranking_table(group: Group, wide: bool = False) -> Table:
             cells += [ade, fde] if wide else [f"{ade:.3f}/{fde:.3f}"]
         seeds = ",".join(map(str, r.seeds)) or "-"
         table.add(r.rank, r.name, r.kind, r.label, seeds, *cells, r.min_ade, r.min_fde,
-                  r.ade_std, group.profile, group.dataset_hash[:12])
+                  r.ade_std, _row_profile(r, group), group.dataset_hash[:12])
         if r.cell is not None:
             pade, pfde = PAPER_TABLE_III[r.cell]
             shown = (pade, pfde) if wide else (f"{pade:.2f}", f"{pfde:.2f}")  # as printed
@@ -308,7 +314,7 @@ def _csv_all(groups: list[Group]) -> str:
             for f in FOLDS:
                 cells += list(r.folds[f]) if f in r.folds else [None, None]
             table.add(i, r.rank, r.name, r.kind, r.label, ",".join(map(str, r.seeds)), *cells,
-                      r.min_ade, r.min_fde, r.ade_std, g.profile, g.dataset_hash,
+                      r.min_ade, r.min_fde, r.ade_std, _row_profile(r, g), g.dataset_hash,
                       g.builder_version, " ".join(g.folds))
             if r.cell is not None:
                 pade, pfde = PAPER_TABLE_III[r.cell]

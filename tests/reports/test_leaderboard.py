@@ -188,6 +188,12 @@ def test_baselines_join_every_group_of_their_dataset() -> None:
         ("m", 1, 2.5), ("linear + cv (harness baseline)", 2, 3.0)]
     two = by[(HASH_A, "quick", ("eth", "hotel"))]
     assert [(r.kind, r.min_ade) for r in two.rows] == [("external", 1.0), ("baseline", 1.5)]
+    # catches: the baseline's row labelled with the group's training profile (it trained
+    # under none), in the ranking table and in the CSV of every group
+    table = lb.ranking_table(two)
+    prof = table.columns.index("profile")
+    assert [row[prof] for row in table.rows] == ["quick", "untrained"]
+    assert lb._csv_all([two]).splitlines()[-1].split(",")[-4] == "untrained"
     assert [r.name for r in by[(HASH_B, "paper", FOLDS)].rows] == ["z"]  # another dataset
     (alone,) = lb.build_groups([base])  # no other entry on its dataset: a group of its own
     assert alone.label == "untrained" and alone.rows[0].min_ade == 3.0
