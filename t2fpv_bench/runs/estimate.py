@@ -1,7 +1,8 @@
 """How long a run will take, from a few timed training steps and inference chunks.
 
 Before the first fold trains, one training step of the corrector + predictor stage (and of a
-trainable imputer's stage) is timed on a real batch of the first fold, on copies of the
+trainable imputer's stage, and of a corrector that trains in a stage of its own first, whose
+validation imputes and corrects) is timed on a real batch of the first fold, on copies of the
 plugins (the run itself is unaffected: every fold reseeds and builds its plugins anew), and
 so is inference of a chunk of validation scenes.  The estimate scales those times by the
 profile's epochs, batches, validation and test scenes of every fold.
@@ -20,6 +21,7 @@ import torch
 from t2fpv_bench.api import plugin_label
 from t2fpv_bench.constants import K
 from t2fpv_bench.runs.plugins import PluginSet, trainable
+from t2fpv_bench.runs.stages import trains_separately
 from t2fpv_bench.training.loop import StageSettings
 from t2fpv_bench.training.profiles import Profile
 
@@ -52,20 +54,25 @@ def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
 def fold_seconds(sizes: dict[str, int], max_val_scenes: int | None,
                  settings: StageSettings | None, step_s: float,
                  imputer_settings: StageSettings | None, imputer_step_s: float,
-                 infer_s: float) -> float:
+                 infer_s: float,
+                 corrector: tuple[StageSettings, float, float] | None = None) -> float:
     """Estimated seconds of one fold: every epoch of each trained stage (its train batches,
     capped by ``max_train_batches``, at ``step_s`` a step, then the validation scenes, capped
     by ``max_val_scenes``, at ``infer_s`` a scene), then the complete test split.  ``sizes``:
-    scenes per split; a stage whose settings are None does not train."""
+    scenes per split; a stage whose settings are None does not train.  ``corrector``: a
+    corrector trained in a stage of its own first (``(settings, step_s, val_s_per_scene)``,
+    validated by imputing and correcting)."""
     val_scenes = min(sizes["val"], max_val_scenes or sizes["val"])
     seconds = sizes["test"] * infer_s
-    for s, per_step in ((settings, step_s), (imputer_settings, imputer_step_s)):
+    stages = [(settings, step_s, infer_s), (imputer_settings, imputer_step_s, infer_s),
+              corrector or (None, 0.0, 0.0)]
+    for s, per_step, per_val in stages:
         if s is None:
             continue
         batches = math.ceil(sizes["train"] / s.batch_scenes)
         if s.max_train_batches is not None:
             batches = min(batches, s.max_train_batches)
-        seconds += s.epochs * (batches * per_step + val_scenes * infer_s)
+        seconds += s.epochs * (batches * per_step + val_scenes * per_val)
     return seconds
 
 
@@ -94,14 +101,16 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
             imputer.eval()
         hist = torch.as_tensor(impute_history(tb.inference().select_scenes(scenes), imputer),
                                dtype=torch.float32)
-        stage = [m for m in (corrector, predictor) if trainable(m)]
+        separate = trains_separately(corrector)  # its own stage first, then frozen
+        stage = [m for m in (corrector, predictor) if trainable(m) and not (
+            separate and m is corrector)]
         for m in stage:
             m.train()
 
         def stage_loss() -> torch.Tensor:
             total = torch.zeros(())
             h = hist
-            if trainable(corrector):
+            if trainable(corrector) and not separate:
                 loss, h = corrector.loss(batch, h)
                 total = total + loss
             if trainable(predictor):
@@ -117,15 +126,24 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         else:
             infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
                           1) / max(chunk.num_scenes, 1)
+        corr_stage = None
+        if separate:
+            alone = copy.deepcopy(corrector).train()
+            corr_stage = (
+                profile.stage_settings(type(corrector).training_spec, type(corrector).name),
+                _step_time([alone], lambda: alone.loss(batch, hist)[0]),
+                _time(lambda: impute_history(chunk, imputer, corrector), 1)
+                / max(chunk.num_scenes, 1))
 
     per_fold = {}
     for fold in folds:
         sizes = {split: ds.split(fold, split).num_scenes for split in ("train", "val", "test")}
         per_fold[fold] = fold_seconds(sizes, profile.max_val_scenes, settings if stage else None,
                                       step, imputer_settings if imp_step else None, imp_step,
-                                      infer)
+                                      infer, corr_stage)
     total = sum(per_fold.values())
     return {"estimated_s": total, "per_fold_s": per_fold, "train_step_s": step,
+            "corrector_step_s": corr_stage[1] if corr_stage else 0.0,
             "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
                                                  (("imputer", imputer),
@@ -148,7 +166,9 @@ def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list
         where = f"{device}, {threads} thread{'s' if threads > 1 else ''}"
         print(f"estimated time: {format_duration(est['estimated_s'])} for "
               f"{plural(len(folds), 'fold')} on this machine ({where}; a training step "
-              f"~{est['train_step_s']:.2f} s)", file=sys.stderr)
+              f"~{est['train_step_s']:.2f} s" + (
+                  f"; the corrector's own stage ~{est['corrector_step_s']:.2f} s a step"
+                  if est["corrector_step_s"] else "") + ")", file=sys.stderr)
         if profile.name == "paper" and est["estimated_s"] > 3600:
             print("  the paper profile is the full reference budget; --profile quick gives "
                   "comparable numbers in a fraction of the time", file=sys.stderr)

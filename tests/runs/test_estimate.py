@@ -49,3 +49,33 @@ def test_estimate_run_applies_the_profiles_caps(tiny_ds, monkeypatch) -> None:
         assert est["per_fold_s"][fold] == pytest.approx(expect)
     assert est["estimated_s"] == pytest.approx(sum(est["per_fold_s"].values()))
     assert math.isfinite(est["estimated_s"])
+
+
+def test_a_corrector_trained_alone_is_a_stage_of_its_own(tiny_ds, monkeypatch) -> None:
+    from t2fpv_bench.correctors.cofe import CoFE
+
+    monkeypatch.setattr(E, "_time", lambda fn, repeat: 0.5)
+    # the corrector's own step 2 s; the predictor's step 3 s (with the corrector in it: 2 s)
+    monkeypatch.setattr(E, "_step_time", lambda modules, loss: 2.0 if any(
+        isinstance(m, CoFE) for m in modules) else 3.0)
+    ds = Dataset.open(tiny_ds)
+    prof = Profile("capped", epochs=3, max_train_batches=1, max_val_scenes=1, imputer_epochs=1,
+                   description="test")
+    settings = StageSettings(epochs=3, lr=1e-3, batch_scenes=32, max_train_batches=1)
+    config = RunConfig(imputer="linear", predictor="tests.support:TinyPredictor",
+                       corrector="cofe", corrector_options={"stage": "separate"})
+    est = E.estimate_run(PluginSet.load(config), ds, prof, ["eth"], settings, None)
+    # Catches: the separate stage left out of the estimate (as before), or the corrector timed
+    # inside the predictor's step although it is frozen by then.
+    assert (est["train_step_s"], est["corrector_step_s"]) == (3.0, 2.0)
+    c = prof.stage_settings(CoFE.training_spec, "cofe")
+    n_train, n_val, n_test = (ds.split("eth", s).num_scenes for s in ("train", "val", "test"))
+    infer = 0.5 / min(E.INFER_SCENES, n_val)
+    c_batches = min(math.ceil(n_train / c.batch_scenes), c.max_train_batches or n_train)
+    expect = n_test * infer + 3 * (1 * 3.0 + 1 * infer) + c.epochs * (c_batches * 2.0
+                                                                      + 1 * infer)
+    assert est["per_fold_s"]["eth"] == pytest.approx(expect)
+    joint = E.estimate_run(PluginSet.load(RunConfig(
+        imputer="linear", predictor="tests.support:TinyPredictor", corrector="cofe")), ds, prof,
+        ["eth"], settings, None)
+    assert (joint["train_step_s"], joint["corrector_step_s"]) == (2.0, 0.0)
