@@ -22,9 +22,10 @@ import numpy as np
 
 from t2fpv_bench.dataset.format import BUILDER_VERSION
 from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.reports.identity import differing_settings
 from t2fpv_bench.reports.paper import faithful_cell
 from t2fpv_bench.reports.protocol import UNTRAINED_PROFILE, profile_rank, protocol_label
-from t2fpv_bench.reports.submissions import Entry, EntryError, differing_settings
+from t2fpv_bench.reports.submissions import Entry, EntryError
 from t2fpv_bench.training.profiles import views_agree
 
 

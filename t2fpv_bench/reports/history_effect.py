@@ -1,6 +1,6 @@
 """Does a better history give a better prediction?  For two methods that differ only in the
-corrector (:func:`~t2fpv_bench.reports.sections.cofe_pairs`), the report splits the test rows
-of each fold into those with missing history points (the rows a corrector can change) and
+corrector (:func:`~t2fpv_bench.reports.corrector_effect.cofe_pairs`), the report splits the test
+rows of each fold into those with missing history points (the rows a corrector can change) and
 those with complete histories (ego rows and fully tracked detections: the same input for both
 methods, so a difference there comes from the predictor having been trained on other
 histories), and gives per group the paired change in history error and in minADE, with the
@@ -20,9 +20,10 @@ from scipy.stats import spearmanr
 from t2fpv_bench.metrics import history_distances
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.agents import bootstrap_mean, level_label
+from t2fpv_bench.reports.corrector_effect import corrector_name, interval_text
 from t2fpv_bench.reports.methods import Method, paired_runs, paired_seeds
 from t2fpv_bench.reports.paper import DISPLAY
-from t2fpv_bench.reports.sections import UNIT_TEXT, corrector_name, interval_text
+from t2fpv_bench.reports.sections import UNIT_TEXT
 from t2fpv_bench.tables import Table
 
 

@@ -39,6 +39,7 @@ from t2fpv_bench.reports.groups import (
     run_fields,
 )
 from t2fpv_bench.reports.html import HtmlTable, render
+from t2fpv_bench.reports.identity import plugin_label
 from t2fpv_bench.reports.orderings import (
     Candidate,
     Measured,
@@ -48,7 +49,7 @@ from t2fpv_bench.reports.orderings import (
     comparison_tables,
 )
 from t2fpv_bench.reports.paper import PAPER_TABLE_III, cell_name, faithful_cell, table5_variant
-from t2fpv_bench.reports.submissions import Entry, plugin_label
+from t2fpv_bench.reports.submissions import Entry
 from t2fpv_bench.reports.table3 import Cell, table3_layout
 from t2fpv_bench.tables import Table, md_escape
 from t2fpv_bench.training.profiles import view_differences
@@ -59,7 +60,7 @@ OUTPUTS = ("leaderboard.html", "leaderboard.md", "leaderboard.csv", "leaderboard
 
 
 
-def _row_profile(r: Any, group: Group) -> str:
+def _row_profile(r: Row, group: Group) -> str:
     """The profile a row's entries were made under: the group's, but ``untrained`` for the
     harness baseline that every group of its dataset shows."""
     return r.entries[0].profile if r.entries else group.profile

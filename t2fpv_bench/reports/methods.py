@@ -12,7 +12,7 @@ import numpy as np
 
 from t2fpv_bench.errors import BenchError
 from t2fpv_bench.raw import FOLDS
-from t2fpv_bench.reports.submissions import (
+from t2fpv_bench.reports.identity import (
     differing_settings,
     method_key,
     method_settings,

@@ -25,7 +25,7 @@ reproduces it is not ours to pick.
   is, and otherwise *not measurable* (a cell is missing).
 * (a)'s difference is, where the report computed it from both runs' predictions, the paired
   mean over the same test agents and seeds with its clustered bootstrap interval
-  (:func:`~t2fpv_bench.reports.sections.cofe_effect`); otherwise the difference of the two
+  (:func:`~t2fpv_bench.reports.corrector_effect.cofe_effect`); otherwise the difference of the two
   averages, marked *unpaired*.
 
 Every mean is over seeds, with the sample standard deviation over seeds beside it where there
@@ -278,7 +278,7 @@ def compare(profile: str, candidates: Sequence[Candidate],
     JSON-ready; None when ``profile``'s 5-fold rows do not count (:func:`compared`).
 
     ``paired`` maps ``(predictor, imputer)`` to the report's paired CoFE effect of those two
-    cells (an item of :func:`~t2fpv_bench.reports.sections.cofe_effect`'s data: ``average``
+    cells (an item of :func:`~t2fpv_bench.reports.corrector_effect.cofe_effect`'s data: ``average``
     ``{mean, lo, hi}``, ``level``, ``unit``, ``seeds``).  Returns ``label``, ``profile``, the
     ``cells`` compared (ours and the paper's), ``left_out`` (notes), ``rank_agreement``
     (``min_ade`` and ``min_fde``: ``tau``, ``p``, ``n``; ``of``: 18), the orderings ``cofe``,

@@ -27,6 +27,7 @@ from t2fpv_bench import __version__
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports import figures
 from t2fpv_bench.reports.agents import DEFAULT_CLUSTER, read_histories
+from t2fpv_bench.reports.corrector_effect import cofe_effect, cofe_pairs
 from t2fpv_bench.reports.history_effect import history_effect
 from t2fpv_bench.reports.html import HtmlTable, render, write_page
 from t2fpv_bench.reports.methods import (
@@ -51,8 +52,6 @@ from t2fpv_bench.reports.paper import faithful_cell, table5_variant
 from t2fpv_bench.reports.sections import (
     AgentCache,
     card_tables,
-    cofe_effect,
-    cofe_pairs,
     ego_table,
     errors_table,
     history_table,
@@ -138,7 +137,7 @@ def comparisons(methods: list[Method], cofe_data: list[dict[str, Any]]
                 ) -> tuple[list[dict[str, Any]], list[str]]:
     """The comparison with the paper (:func:`~t2fpv_bench.reports.orderings.compare`) of every
     profile whose complete 5-fold methods count, CoFE's differences paired where ``cofe_data``
-    (:func:`~t2fpv_bench.reports.sections.cofe_effect`'s) holds the pair of those two cells;
+    (:func:`~t2fpv_bench.reports.corrector_effect.cofe_effect`'s) holds the pair of those two cells;
     and a note for each other profile with runs of the paper's cells."""
     out, notes = [], []
     for profile in dict.fromkeys(m.profile for m in methods):
@@ -206,6 +205,7 @@ def build_report(paths: list[str | Path], dataset: Any = None,
     cofe_t, cofe_data = cofe_effect(pairs, agents, unit)
     hist_t, hist_data = (history_effect(pairs, agents, unit) if agents is not None and pairs
                          else (None, []))
+    hist_shown = [hist_t] if hist_t is not None and hist_t.rows else []
     present = [f for f in FOLDS if any(f in m.common_folds for m in methods)]
     bars = [(f"{m.label} ({m.profile})" if len({x.profile for x in methods}) > 1 else m.label,
              {**{f: _stat(m.fold_values(f, _test("min_ade"))) for f in m.common_folds},
@@ -257,8 +257,8 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "table3": [t.context() for t in layout],
         "table3_folds": [t.context() for t in per_fold],
         "cofe": HtmlTable(cofe_t, id="cofe").context() if cofe_t.rows else None,
-        "history_effect": HtmlTable(hist_t, id="history-effect").context()
-        if hist_t is not None and hist_t.rows else None,
+        "history_effect": HtmlTable(hist_shown[0], id="history-effect").context()
+        if hist_shown else None,
         "history_effect_data": hist_data,
         "comparison": [HtmlTable(t, id=f"compare-{i + 1}").context()
                        for i, t in enumerate(compare_t)],
@@ -271,7 +271,7 @@ def build_report(paths: list[str | Path], dataset: Any = None,
         "comparison_data": compared_,
         "tables": [summary_table(methods), *(t.table for t in layout),
                    *(t.table for t in per_fold), *([cofe_t] if cofe_t.rows else []),
-                   *([hist_t] if hist_t is not None and hist_t.rows else []), *compare_t,
+                   *hist_shown, *compare_t,
                    tables["errors"], tables["ego"], tables["slices"], tables["history"],
                    *([tables["positions"]] if tables["positions"].rows else [])],
         "configs": [{"run": r.record["run"], "json": json.dumps(

@@ -1,6 +1,7 @@
 """The report's tables: the paper's Table III layout, medians and miss rate, ego against
-detections, missing-history slices, history error, the CoFE effect with its bootstrap interval,
-the dataset card and provenance."""
+detections, missing-history slices, history error (and by the place of the missing point), the
+dataset card and provenance; the per-agent errors they share (:class:`AgentCache`).  The
+effect of a corrector is :mod:`~t2fpv_bench.reports.corrector_effect`'s."""
 
 from __future__ import annotations
 
@@ -10,13 +11,9 @@ import numpy as np
 
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.agents import (
-    BOOTSTRAP_SAMPLES,
-    DEFAULT_CLUSTER,
     MISS_DISTANCE,
     AgentErrors,
-    bootstrap_mean,
     fold_errors,
-    level_label,
     read_histories,
 )
 from t2fpv_bench.reports.html import HtmlTable
@@ -27,8 +24,6 @@ from t2fpv_bench.reports.methods import (
     _stat,
     _test,
     method_average,
-    paired_runs,
-    paired_seeds,
 )
 from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, faithful_cell
 from t2fpv_bench.reports.table3 import Cell, table3_layout
@@ -180,8 +175,6 @@ def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, 
     over the common folds: over detection rows from the recorded histories where ``agents``
     and the histories are there (second value True), else the records' own numbers (over every
     row)."""
-    from t2fpv_bench.metrics import detection_history_error
-
     def detection() -> list[float | None] | None:
         if agents is None:
             return None
@@ -189,12 +182,9 @@ def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, 
         for f in m.common_folds:
             seeds = []
             for r in m.runs:
-                a = agents.dataset.split(f, "test").scored(r.folds[f].get("scored_subset")).arrays
-                hist = agents.histories(r, f)
-                if hist is None:
+                h = agents.history_errors(r, f)
+                if h is None:
                     return None
-                h = {s: detection_history_error(hist[s], a["gt_hist"], a["valid"], a["is_ego"])
-                     for s in ("imputed", "final")}
                 seeds.append([h[s][k] for s, k in keys])
             per_fold.append([None if any(v[i] is None for v in seeds) else
                              float(np.mean([v[i] for v in seeds])) for i in range(len(keys))])
@@ -289,11 +279,13 @@ def errors_table(methods: list[Method], miss: dict[str, float | None]) -> Table:
 
 
 class AgentCache:
-    """Per-agent errors of (run, fold), computed once."""
+    """Per-agent errors and recorded histories of (run, fold), each read or computed once."""
 
     def __init__(self, dataset: Any):
         self.dataset = dataset
         self._cache: dict[tuple[str, str], AgentErrors] = {}
+        self._histories: dict[tuple[str, str], dict[str, np.ndarray] | None] = {}
+        self._history_errors: dict[tuple[str, str], dict[str, dict[str, float | None]] | None] = {}
 
     def get(self, run: Run, fold: str) -> AgentErrors:
         key = (str(run.dir), fold)
@@ -305,8 +297,26 @@ class AgentCache:
     def histories(self, run: Run, fold: str) -> dict[str, np.ndarray] | None:
         """The run's recorded histories of ``fold`` (:func:`~t2fpv_bench.reports.agents.
         read_histories`), or None."""
-        split = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset"))
-        return read_histories(run, fold, split.num_agents)
+        key = (str(run.dir), fold)
+        if key not in self._histories:
+            split = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset"))
+            self._histories[key] = read_histories(run, fold, split.num_agents)
+        return self._histories[key]
+
+    def history_errors(self, run: Run, fold: str) -> dict[str, dict[str, float | None]] | None:
+        """``{"imputed" | "final": detection_history_error(...)}`` of the run's recorded
+        histories of ``fold`` (:func:`~t2fpv_bench.metrics.detection_history_error`: over the
+        detection rows), or None when it recorded none."""
+        from t2fpv_bench.metrics import detection_history_error
+
+        key = (str(run.dir), fold)
+        if key not in self._history_errors:
+            hist = self.histories(run, fold)
+            a = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset")).arrays
+            self._history_errors[key] = None if hist is None else {
+                s: detection_history_error(hist[s], a["gt_hist"], a["valid"], a["is_ego"])
+                for s in ("imputed", "final")}
+        return self._history_errors[key]
 
 
 def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | None]:
@@ -317,96 +327,6 @@ def miss_rates(methods: list[Method], agents: AgentCache) -> dict[str, float | N
                     for f in m.common_folds]
         out[m.key] = float(np.mean(per_fold)) if per_fold else None
     return out
-
-
-def _corrector_order(corrector: str | None) -> tuple[int, str]:
-    """None first, then CoFE's variants, then the other correctors by name."""
-    if corrector is None:
-        return (0, "")
-    return (1 if corrector.startswith("cofe") else 2, corrector)
-
-
-def corrector_name(corrector: str | None) -> str:
-    """A method's corrector as a table shows it (``none`` without one)."""
-    return "none" if corrector is None else DISPLAY.get(corrector, corrector)
-
-
-def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:
-    """(against, with) pairs of methods that share predictor, imputer and profile and differ in
-    the corrector: every corrector against none, and every two correctors against each other
-    (none first, then CoFE's variants, then the others by name: ``with`` is the later one)."""
-    pairs = []
-    for m in methods:
-        for o in methods:
-            if (o.predictor, o.imputer, o.profile) == (m.predictor, m.imputer, m.profile) and \
-                    _corrector_order(m.corrector) < _corrector_order(o.corrector):
-                pairs.append((m, o))
-    return sorted(pairs, key=lambda p: p[0].corrector is not None)  # against none first
-
-
-def interval_text(b: dict[str, Any] | None) -> str:
-    """``+0.012 [-0.003, +0.027]``: a bootstrap result's mean and interval (``-`` for None)."""
-    return "-" if b is None else f"{b['mean']:+.3f} [{b['lo']:+.3f}, {b['hi']:+.3f}]"
-
-
-def cofe_effect(pairs: list[tuple[Method, Method]], agents: AgentCache | None,
-                unit: str = DEFAULT_CLUSTER) -> tuple[Table, list[dict[str, Any]]]:
-    """A corrector's effect per combination: minADE of ``with`` minus ``against`` (no corrector
-    or another one, :func:`cofe_pairs`), paired over the same test agents and the same seeds,
-    with a bootstrap interval (coverage :data:`~t2fpv_bench.reports.agents.LEVEL`) that
-    resamples clusters of test rows (``unit``, one of
-    :data:`~t2fpv_bench.reports.agents.CLUSTERS`) and the paired seeds (needs
-    ``agents``).  Each item of the data names the pair: ``predictor``, ``imputer``,
-    ``corrector`` (the label of the one with), ``against`` (the other one's corrector label, None
-    for none), ``profile``, the methods' keys ``without`` and ``with``, and the paired
-    ``seeds``."""
-    t = Table(["predictor", "imputer", "profile", "with", "against", "seeds paired", *FOLDS,
-               "Avg"],
-              title="Corrector effect: minADE of 'with' minus 'against' (m), mean "
-              f"[{level_label()} interval]")
-    t.align = ["l", "l", "l", "l", "l", "l", *["r"] * (len(FOLDS) + 1)]
-    data = []
-    for without, with_ in pairs:
-        seeds = paired_seeds(without, with_)
-        cells: list[Any] = []
-        diffs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for f in FOLDS:
-            runs = paired_runs(without, with_, f)
-            if not runs:
-                continue
-            if agents is None:
-                diffs[f] = (np.array([b.folds[f]["test"]["min_ade"] - a.folds[f]["test"][
-                    "min_ade"] for a, b in runs]), np.array([]))
-                continue
-            d = np.stack([agents.get(b, f).ade - agents.get(a, f).ade for a, b in runs])
-            diffs[f] = (d, agents.get(runs[0][0], f).clusters(unit))
-        if agents is not None and diffs:
-            boot = bootstrap_mean(diffs, unit=unit)
-            cells += [interval_text(boot["folds"].get(f)) for f in FOLDS]
-            cells.append(interval_text(boot["average"]))
-            data.append({"predictor": without.predictor, "imputer": without.imputer,
-                         "corrector": with_.corrector, "against": without.corrector,
-                         "profile": without.profile,
-                         "without": without.key, "with": with_.key, "seeds": seeds, **boot})
-        else:
-            means = {f: float(np.mean(v[0])) for f, v in diffs.items()}
-            cells += [f"{means[f]:+.3f}" if f in means else "-" for f in FOLDS]
-            cells.append(f"{np.mean(list(means.values())):+.3f}" if len(means) > 1 else "-")
-        t.add(DISPLAY.get(without.predictor, without.predictor),
-              DISPLAY.get(without.imputer, without.imputer), without.profile,
-              corrector_name(with_.corrector), corrector_name(without.corrector),
-              ",".join(map(str, seeds)) or "-", *cells)
-    if agents is None:
-        t.notes.append("differences of the recorded means only; the paired bootstrap needs "
-                       "--dataset")
-    else:
-        t.notes.append(
-            "negative: 'with' lowers the error against 'against'. Mean of the per-agent "
-            "differences over the paired "
-            f"seeds; the interval resamples {UNIT_TEXT[unit]} and, with several seeds, the "
-            f"seeds ({BOOTSTRAP_SAMPLES:,} draws); Avg resamples every fold and averages the "
-            "fold means")
-    return t, data
 
 
 def card_tables(dataset: Any) -> list[Table]:

@@ -8,10 +8,10 @@ from typing import Any
 
 from t2fpv_bench.jsonio import dumps, read_json
 from t2fpv_bench.raw import sha256_file
+from t2fpv_bench.reports.identity import plugin_names
 from t2fpv_bench.reports.protocol import CUSTOM_PROFILE
 from t2fpv_bench.reports.submissions import (
     EntryError,
-    plugin_names,
     read_entry,
     score_submission,
 )

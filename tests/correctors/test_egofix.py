@@ -293,23 +293,32 @@ def _biased_batch(seed: int) -> tuple[TrainingBatch, torch.Tensor]:
                          scene_start=tb.scene_start, gt_hist=gt, gt_fut=tb.gt_fut), hist
 
 
+def _held_out_errors(train: tuple[TrainingBatch, torch.Tensor],
+                     test: tuple[TrainingBatch, torch.Tensor],
+                     inputs: tuple[str, ...]) -> dict[str, float]:
+    """Per input set: an EgoFix (hidden 32) trained 150 Adam steps at 1e-2 on ``train``
+    (batch, filled history), then its loss on ``test`` in evaluation mode."""
+    errors = {}
+    for name in inputs:
+        torch.manual_seed(0)
+        model = EgoFix(inputs=name, hidden_size=32)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+        model.train()
+        for _ in range(150):
+            opt.zero_grad()
+            loss, _ = model.loss(*train)
+            loss.backward()
+            opt.step()
+        model.eval()
+        with torch.no_grad():
+            errors[name] = float(model.loss(*test)[0])
+    return errors
+
+
 def test_learns_a_bias_in_the_camera_frame() -> None:
     # only a model that sees the ego's pose can learn the bias on held-out scenes (catches the
     # ego group fed in the wrong frame, or a residual that does not start from the fill)
-    train, hist = _biased_batch(3)
-    test, test_hist = _biased_batch(4)
-    errors = {}
-    for inputs in ("track", "track+ego"):
-        torch.manual_seed(0)
-        model = EgoFix(inputs=inputs, hidden_size=32)
-        opt = torch.optim.Adam(model.parameters(), lr=1e-2)
-        for _ in range(150):
-            opt.zero_grad()
-            loss, _ = model.loss(train, hist)
-            loss.backward()
-            opt.step()
-        with torch.no_grad():
-            errors[inputs] = float(model.loss(test, test_hist)[0])
+    errors = _held_out_errors(_biased_batch(3), _biased_batch(4), ("track", "track+ego"))
     assert errors["track+ego"] < 0.25 and errors["track"] > 0.45, errors
 
 
@@ -356,20 +365,6 @@ def test_learns_a_bias_along_the_detected_heading() -> None:
     # only a model given the detector's heading learns it on held-out scenes (catches the
     # heading left out of the input, fed in world axes instead of relative to the frame, or
     # not mirrored with the frame during training)
-    train, hist = _heading_biased_batch(3)
-    test, test_hist = _heading_biased_batch(4)
-    errors = {}
-    for inputs in ("track+ego", "track+ego+det_heading"):
-        torch.manual_seed(0)
-        model = EgoFix(inputs=inputs, hidden_size=32)
-        opt = torch.optim.Adam(model.parameters(), lr=1e-2)
-        model.train()
-        for _ in range(150):
-            opt.zero_grad()
-            loss, _ = model.loss(train, hist)
-            loss.backward()
-            opt.step()
-        model.eval()
-        with torch.no_grad():
-            errors[inputs] = float(model.loss(test, test_hist)[0])
+    errors = _held_out_errors(_heading_biased_batch(3), _heading_biased_batch(4),
+                              ("track+ego", "track+ego+det_heading"))
     assert errors["track+ego+det_heading"] < 0.25 and errors["track+ego"] > 0.45, errors

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from t2fpv_bench.raw import FOLDS
+from t2fpv_bench.reports.corrector_effect import cofe_effect, cofe_pairs
 from t2fpv_bench.reports.methods import Method, Run
-from t2fpv_bench.reports.sections import cofe_effect, cofe_pairs
 
 
 def _method(corrector: str | None, ade: float, predictor: str = "vrnn",

@@ -15,6 +15,7 @@ from t2fpv_bench.dataset.npzio import write_npz
 from t2fpv_bench.reports import report as rp
 from t2fpv_bench.reports.agents import fold_errors
 from t2fpv_bench.reports.history_effect import missing_point_error
+from t2fpv_bench.reports.sections import AgentCache
 from t2fpv_bench.runs.record import read_record
 
 
@@ -93,11 +94,11 @@ class _Split:
         return self
 
 
-class _Agents:
-    """The part of AgentCache the history tables read: split arrays and recorded histories."""
+class _Agents(AgentCache):
+    """An AgentCache over given split arrays and recorded histories."""
 
     def __init__(self, arrays: dict[str, np.ndarray], hist: dict[str, np.ndarray]):
-        self.dataset = type("D", (), {"split": lambda _, fold, part: _Split(arrays)})()
+        super().__init__(type("D", (), {"split": lambda _, fold, part: _Split(arrays)})())
         self._hist = hist
 
     def histories(self, run, fold):
