@@ -17,10 +17,9 @@ pytest-benchmark run:
 
 Each model case calls ``predict`` (K = 20) on one pipeline chunk: 256 synthetic scenes of 1-5
 agents (the pipeline's default ``batch_scenes``).  FLOPs come from
-``torch.utils.flop_counter.FlopCounterMode`` with ``aten.addmm_`` registered under the formula of
-``aten.addmm`` (torch's table misses the in-place product, which SGNet's decoder and the VRNNs'
-rollout use for much of their work: without it the counter sees 0.013 instead of 0.034 GFLOP per
-SGNet agent).  Each case also times the matmul again right after its own rounds (``mm near``):
+``flops.count_flops``: torch's flop counter with the in-place products registered (torch's table
+misses ``aten.addmm_``, which SGNet's decoder and the VRNNs' rollout use for much of their work:
+without it the counter sees 0.013 instead of 0.034 GFLOP per SGNet agent).  Each case also times the matmul again right after its own rounds (``mm near``):
 on a loaded machine the rate drifts by a third within a run, and the share against the matmul
 next to it says what the code reaches under the same load.
 
@@ -45,7 +44,7 @@ from typing import Any
 import pytest
 import torch
 from basecode import base_class
-from torch.utils.flop_counter import FlopCounterMode
+from flops import count_flops
 
 from t2fpv_bench.predictors.avrnn import AVRNNPredictor
 from t2fpv_bench.predictors.sgnet import SGNetPredictor
@@ -87,17 +86,6 @@ def one_thread():
 def chunk() -> tuple[Any, torch.Tensor]:
     batch = make_batch(num_scenes=SCENES, agents_per_scene=(1, 5), seed=3)
     return batch.to_torch(), torch.as_tensor(filled_history(batch))
-
-
-def _flops(fn) -> int:
-    def inplace_addmm(self_shape, a_shape, b_shape, *args, **kwargs) -> int:
-        return 2 * a_shape[0] * a_shape[1] * b_shape[1]
-
-    counter = FlopCounterMode(display=False,
-                              custom_mapping={torch.ops.aten.addmm_: inplace_addmm})
-    with counter:
-        fn()
-    return counter.get_total_flops()
 
 
 def _bench(benchmark, fn, rounds: int) -> float:
@@ -152,7 +140,7 @@ def test_predict(benchmark, base_classes, chunk, name: str, impl: str) -> None:
             ours = now.predict(batch, hist, k=K, seed=1)
         torch.testing.assert_close(ours, out, rtol=1e-6, atol=1e-6)
         benchmark.extra_info["bit_identical_to_now"] = bool(torch.equal(ours, out))
-    flops = _flops(run)
+    flops = count_flops(run)
     seconds = _bench(benchmark, run, rounds=5)
     near = _matmul_gflops()
     benchmark.extra_info.update(agents=hist.shape[0], gflop_per_agent=flops / hist.shape[0] / 1e9,

@@ -11,7 +11,8 @@ Targets (2-core CPU, torch's default thread count, a batch of 150 agents, K = 20
 * peak resident memory of the process < 4 GiB.
 
 ``test_training_flops`` counts the floating-point operations of one training step of SGNet, VRNN
-and A-VRNN (``torch.utils.flop_counter``: matrix products only, forward and backward) and prints
+and A-VRNN (``flops.count_flops``: matrix products only, in-place ones included, forward and
+backward; checked against the products torch's profiler records) and prints
 each model's achieved GFLOP/s beside the float32 matmul rate this CPU reaches (a 512 x 512
 ``torch.mm``), so the distance to what the machine can do is visible.  Run it with ``-s``.  It
 runs on one torch thread and times in process CPU time, as ``bench_inference.py`` does (the
@@ -31,7 +32,7 @@ import time
 import pytest
 import torch
 from basecode import base_class
-from torch.utils.flop_counter import FlopCounterMode
+from flops import count_flops, product_flops, profiled_products
 
 from t2fpv_bench.correctors.cofe import CoFE
 from t2fpv_bench.predictors.avrnn import AVRNNPredictor
@@ -175,11 +176,10 @@ def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
             torch.manual_seed(0)
             model.load_state_dict(TODAY[now_of]().state_dict())
         steps[label] = _training_step([model], lambda m=model: m.loss(batch, hist))
-        counter = FlopCounterMode(display=False)
-        with counter:
-            steps[label]()
-        flops[label] = counter.get_total_flops()
-        assert flops[label] > 0
+        flops[label] = count_flops(steps[label])
+        # the profiler sees the same products the counter counts (none missed or doubled)
+        seen = product_flops(profiled_products(steps[label]))
+        assert flops[label] == pytest.approx(seen, rel=0.02), (label, flops[label], seen)
     times: dict[str, list[float]] = {label: [] for label in steps}
     near: dict[str, list[float]] = {label: [] for label in steps}
     for _ in range(7):  # alternating rounds: the base and today's steps under the same load
@@ -207,23 +207,6 @@ def test_training_flops(benchmark, training_batch, capsys, one_thread) -> None:
                   f"{mm_near:8.1f} {rate / mm_near:8.1%} {gain}")
 
 
-def _step_matmul_shapes(one_step) -> dict[tuple[int, int, int], int]:
-    """``(m, k, n) -> calls`` of every ``mm`` / ``addmm`` one training step makes (forward and
-    backward), read from torch's profiler."""
-    with torch.profiler.profile(record_shapes=True) as prof:
-        one_step()
-    shapes: dict[tuple[int, int, int], int] = {}
-    for e in prof.events():
-        if e.name == "aten::mm" and len(e.input_shapes) >= 2:
-            (m, k), (_, n) = e.input_shapes[0], e.input_shapes[1]
-        elif e.name == "aten::addmm" and len(e.input_shapes) >= 3:
-            (m, k), (_, n) = e.input_shapes[1], e.input_shapes[2]
-        else:
-            continue
-        shapes[(m, k, n)] = shapes.get((m, k, n), 0) + 1
-    return shapes
-
-
 def _shape_seconds(m: int, k: int, n: int) -> float:
     """Median CPU time of one ``m x k @ k x n`` float32 product, operands hot in cache."""
     gen = torch.Generator().manual_seed(0)
@@ -240,8 +223,8 @@ def _shape_seconds(m: int, k: int, n: int) -> float:
 
 @pytest.mark.benchmark(timer=time.process_time)
 def test_training_step_matmul_ceiling(benchmark, training_batch, capsys, one_thread) -> None:
-    """How near the VRNNs' training step can get to the matmul rate: the step's own matrix
-    products (every ``mm``/``addmm`` shape and count of one step, forward and backward), each
+    """How near each model's training step can get to the matmul rate: the step's own matrix
+    products (every ``mm``/``addmm``/``addmm_`` shape and count of one step, forward and backward), each
     timed alone with hot operands, give the time the step cannot go below and the share of the
     512 x 512 rate it would reach if everything else cost nothing; the rest of the step's time
     is the other operations (elementwise, LayerNorm, gathers, the optimiser, autograd)."""
@@ -250,16 +233,13 @@ def test_training_step_matmul_ceiling(benchmark, training_batch, capsys, one_thr
     benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=50, iterations=1, warmup_rounds=2)
     peak = 2 * MATMUL_SIZE**3 / benchmark.stats.stats.median / 1e9
     rows = []
-    for name, cls in TODAY.items():
+    for name, cls in {"sgnet": SGNetPredictor, **TODAY}.items():
         torch.manual_seed(0)
         model = cls().train()
         one_step = _training_step([model], lambda m=model: m.loss(batch, hist))
-        counter = FlopCounterMode(display=False)
-        with counter:
-            one_step()
-        flops = counter.get_total_flops()
-        shapes = _step_matmul_shapes(one_step)
-        mm_flops = sum(2 * m * k * n * c for (m, k, n), c in shapes.items())
+        flops = count_flops(one_step)
+        shapes = profiled_products(one_step)
+        mm_flops = product_flops(shapes)
         mm_s = sum(_shape_seconds(m, k, n) * c for (m, k, n), c in shapes.items())
         step_s = _median_seconds(one_step, rounds=7)
         # the profiler saw the same products the flop counter counted (no op missed or doubled)
