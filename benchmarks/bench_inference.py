@@ -15,13 +15,13 @@ pytest-benchmark run:
   modules (``basecode.py``), with the same weights (skipped outside a git checkout);
 * ``<model>[now]``: this checkout's predictor.
 
-Each model case calls ``predict`` (K = 20) on one pipeline chunk: 256 synthetic scenes of 1-5
-agents (the pipeline's default ``batch_scenes``).  FLOPs come from
-``flops.count_flops``: torch's flop counter with the in-place products registered (torch's table
-misses ``aten.addmm_``, which SGNet's decoder and the VRNNs' rollout use for much of their work:
-without it the counter sees 0.013 instead of 0.034 GFLOP per SGNet agent).  Each case also times the matmul again right after its own rounds (``mm near``):
-on a loaded machine the rate drifts by a third within a run, and the share against the matmul
-next to it says what the code reaches under the same load.
+Each model case calls ``predict`` (K = 20) on one pipeline chunk: 256 synthetic scenes of 1-5 agents
+(the pipeline's default ``batch_scenes``). FLOPs come from ``flops.count_flops``: torch's flop
+counter with the in-place products registered (torch's table misses ``aten.addmm_``, which SGNet's
+decoder and the VRNNs' rollout use for much of their work: without it the counter sees 0.013 instead
+of 0.034 GFLOP per SGNet agent). Each case also times the matmul again right after its own rounds
+(``mm near``): on a loaded machine the rate drifts by a third within a run, and the share against
+the matmul next to it says what the code reaches under the same load.
 
 Each base case also checks that today's code draws the same samples (equal to 1e-6; whether
 they are bit-identical is recorded in ``extra_info`` and printed).  ``test_alternating`` times

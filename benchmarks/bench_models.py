@@ -224,10 +224,10 @@ def _shape_seconds(m: int, k: int, n: int) -> float:
 @pytest.mark.benchmark(timer=time.process_time)
 def test_training_step_matmul_ceiling(benchmark, training_batch, capsys, one_thread) -> None:
     """How near each model's training step can get to the matmul rate: the step's own matrix
-    products (every ``mm``/``addmm``/``addmm_`` shape and count of one step, forward and backward), each
-    timed alone with hot operands, give the time the step cannot go below and the share of the
-    512 x 512 rate it would reach if everything else cost nothing; the rest of the step's time
-    is the other operations (elementwise, LayerNorm, gathers, the optimiser, autograd)."""
+    products (every ``mm``/``addmm``/``addmm_`` shape and count of one step, forward and backward),
+    each timed alone with hot operands, give the time the step cannot go below and the share of the
+    512 x 512 rate it would reach if everything else cost nothing; the rest of the step's time is
+    the other operations (elementwise, LayerNorm, gathers, the optimiser, autograd)."""
     batch, hist = training_batch
     a, b, out = _matmul_operands()
     benchmark.pedantic(lambda: torch.mm(a, b, out=out), rounds=50, iterations=1, warmup_rounds=2)
