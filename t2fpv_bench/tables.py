@@ -30,7 +30,9 @@ FORMATS = ("text", "md", "csv", "tex", "json")
 @dataclass
 class Table:
     """Columns, rows and an optional title and notes.  ``align`` holds ``"l"`` or ``"r"`` per
-    column (default: left for the first column, right for the others)."""
+    column (default: left for the first column, right for the others); the floats of the
+    columns named in ``signed`` (differences) are printed with their sign (``+0.082``) in
+    text, Markdown and LaTeX, CSV and JSON keeping the raw numbers."""
 
     columns: Sequence[str]
     rows: list[Sequence[Any]] = field(default_factory=list)
@@ -38,6 +40,7 @@ class Table:
     notes: list[str] = field(default_factory=list)
     align: Sequence[str] | None = None
     digits: int = 3
+    signed: Sequence[str] = ()
 
     def add(self, *row: Any) -> None:
         """Append a row (one value per column)."""
@@ -45,29 +48,36 @@ class Table:
             raise ValueError(f"row has {len(row)} cells, expected {len(self.columns)}")
         self.rows.append(list(row))
 
-    def _align(self) -> list[str]:
+    def column_align(self) -> list[str]:
+        """``"l"`` or ``"r"`` per column."""
         if self.align is not None:
             return list(self.align)
         return ["l"] + ["r"] * (len(self.columns) - 1)
 
-    def cell(self, value: Any, thousands: bool = True) -> str:
-        """One value as text."""
+    def cell(self, value: Any, thousands: bool = True, signed: bool = False) -> str:
+        """One value as text (``signed``: a float with its sign)."""
         if value is None:
             return "-"
         if isinstance(value, bool):
             return "yes" if value else "no"
         if isinstance(value, float):
-            return f"{value:.{self.digits}f}"
+            return f"{value:+.{self.digits}f}" if signed else f"{value:.{self.digits}f}"
         if isinstance(value, int):
             return f"{value:,}" if thousands else str(value)
         return one_line(str(value))
 
+    def text_cells(self, thousands: bool = True) -> list[list[str]]:
+        """Every row's values as text."""
+        sign = [c in self.signed for c in self.columns]
+        return [[self.cell(v, thousands, s) for v, s in zip(r, sign, strict=True)]
+                for r in self.rows]
+
     def text(self) -> str:
         """Aligned plain text with a rule under the header."""
-        cells = [[self.cell(v) for v in r] for r in self.rows]
+        cells = self.text_cells()
         head = [one_line(str(c)) for c in self.columns]
         widths = [max(len(r[i]) for r in [head, *cells]) for i in range(len(head))]
-        align = self._align()
+        align = self.column_align()
 
         def line(row: Sequence[str]) -> str:
             return "  ".join(c.ljust(w) if a == "l" else c.rjust(w)
@@ -82,11 +92,11 @@ class Table:
     def markdown(self) -> str:
         """A GitHub-flavoured Markdown table; every text is escaped (:func:`md_escape`)."""
         esc = md_escape
-        align = ["---:" if a == "r" else ":---" for a in self._align()]
+        align = ["---:" if a == "r" else ":---" for a in self.column_align()]
         out = [f"**{esc(self.title)}**", ""] if self.title else []
         out.append("| " + " | ".join(esc(str(c)) for c in self.columns) + " |")
         out.append("| " + " | ".join(align) + " |")
-        out += ["| " + " | ".join(esc(self.cell(v)) for v in r) + " |" for r in self.rows]
+        out += ["| " + " | ".join(esc(c) for c in r) + " |" for r in self.text_cells()]
         for n in self.notes:  # one paragraph each
             out += ["", esc(n)]
         return "\n".join(out)
@@ -104,12 +114,12 @@ class Table:
     def latex(self) -> str:
         """A ``tabular`` with booktabs rules (``\\usepackage{booktabs}``, said in its first
         comment), every text escaped (:func:`latex_escape`), ``--`` for a missing value."""
-        spec = "".join(self._align())
+        spec = "".join(self.column_align())
         out = [f"% {latex_escape(self.title)}"] if self.title else []
         out += [BOOKTABS_NOTE, f"\\begin{{tabular}}{{{spec}}}", "\\toprule",
                 " & ".join(latex_escape(str(c)) for c in self.columns) + " \\\\", "\\midrule"]
-        out += [" & ".join(latex_cell(self.cell(v, thousands=False)) for v in r) + " \\\\"
-                for r in self.rows]
+        out += [" & ".join(latex_cell(c) for c in r) + " \\\\"
+                for r in self.text_cells(thousands=False)]
         out += ["\\bottomrule", "\\end{tabular}"]
         out += [f"% {latex_escape(n)}" for n in self.notes]
         return "\n".join(out)

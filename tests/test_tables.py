@@ -62,3 +62,17 @@ def test_text_and_json_keep_the_name() -> None:
     assert len(t.text().splitlines()) == 5  # no row broken by the newline
     assert json.loads(t.render("json"))["rows"][0][0] == HOSTILE  # JSON escapes by itself
     assert md_escape("a\nb") == "a b"
+
+
+def test_signed_columns_print_the_sign_and_keep_the_number() -> None:
+    # Catches: a difference printed as 0.082 (reads as the same as -0.082 dropped its sign), the
+    # sign put on every column, CSV/JSON given text instead of the number.
+    t = Table(["method", "error", "change"], signed=["change"])
+    t.add("a", 0.5, 0.0821)
+    t.add("b", 0.5, -0.0821)
+    t.add("c", 0.5, None)
+    assert [r[1:] for r in t.text_cells()] == [["0.500", "+0.082"], ["0.500", "-0.082"],
+                                              ["0.500", "-"]]
+    assert "+0.082" in t.text() and "+0.082" in t.markdown() and "+0.082" in t.latex()
+    assert list(csv.reader(io.StringIO(t.csv())))[1] == ["a", "0.5", "0.0821"]
+    assert t.to_dict()["rows"][1] == ["b", 0.5, -0.0821]

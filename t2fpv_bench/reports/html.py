@@ -62,9 +62,9 @@ class HtmlTable:
     def context(self) -> dict[str, Any]:
         """Title, columns, rows of ``{"text", "bold", "num"}`` cells, paper rows and notes."""
         t = self.table
-        align = t.align if t.align is not None else ["l"] + ["r"] * (len(t.columns) - 1)
-        rows = [[{"text": t.cell(v), "bold": (i, j) in self.bold, "num": align[j] == "r"}
-                 for j, v in enumerate(r)] for i, r in enumerate(t.rows)]
+        align = t.column_align()
+        rows = [[{"text": text, "bold": (i, j) in self.bold, "num": align[j] == "r"}
+                 for j, text in enumerate(r)] for i, r in enumerate(t.text_cells())]
         return {"id": self.id, "title": t.title, "columns": [str(c) for c in t.columns],
                 "num": [a == "r" for a in align], "rows": rows, "notes": list(t.notes),
                 "paper_rows": list(self.paper_rows)}

@@ -220,7 +220,8 @@ def history_table(methods: list[Method], agents: AgentCache | None = None) -> Ta
             "final missing", "change (missing)"] + (["rows"] if len(over) > 1 else [])
     t = Table(cols, title=f"history error before and after correction, {_rows_what(over)} "
               "(metres; mean over seeds, then over folds)",
-              align=["l", "l", *["r"] * 5, *(["l"] if len(over) > 1 else [])])
+              align=["l", "l", *["r"] * 5, *(["l"] if len(over) > 1 else [])],
+              signed=["change (missing)"])
     for m, vals, ok in rows:
         change = None if vals[1] is None or vals[3] is None else vals[3] - vals[1]
         extra = [("detections" if ok else "all")] if len(over) > 1 else []
@@ -250,7 +251,8 @@ def position_table(methods: list[Method], agents: AgentCache | None = None) -> T
     t = Table(cols + (["rows"] if len(over) > 1 else []),
               title="history error of the missing points by their place in the row, before and "
               f"after correction, {_rows_what(over or {True})} (metres; mean over seeds, then "
-              "over folds)", align=["l", "l", *["r"] * 9, *(["l"] if len(over) > 1 else [])])
+              "over folds)", align=["l", "l", *["r"] * 9, *(["l"] if len(over) > 1 else [])],
+              signed=[c for c in cols if c.endswith(" change")])
     for m, vals, ok in rows:
         cells: list[Any] = []
         for i in range(0, len(vals), 2):

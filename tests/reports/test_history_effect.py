@@ -125,8 +125,18 @@ def test_position_table_splits_the_missing_points_by_place() -> None:
     run = Run(Path("r"), {"seed": 1, "folds": {"eth": {"scored_subset": None}}})
     corrected = Method("k", "vrnn", "linear", "cofe", "fast", [run])
     plain = Method("k0", "vrnn", "linear", None, "fast", [run])
-    (row,) = position_table([plain, corrected], agents).rows  # only methods with a corrector
+    table = position_table([plain, corrected], agents)
+    (row,) = table.rows  # only methods with a corrector
     # Catches: the places swapped (before first vs after last), imputed and final swapped, the
     # change's sign flipped, a method without a corrector listed.
     assert row[:2] == ["linear + cofe + vrnn", "fast"]
     assert row[2:] == pytest.approx([1.0, 0.1, -0.9, 1.0, 0.2, -0.8, 1.0, 0.3, -0.7])
+    # Catches: a change printed without its sign (only the change columns carry one).
+    (printed,) = table.text_cells()
+    assert printed[2:] == ["1.000", "0.100", "-0.900", "1.000", "0.200", "-0.800", "1.000",
+                           "0.300", "-0.700"]
+    corrected_up = Method("k", "vrnn", "linear", "cofe", "fast", [run])
+    worse = _Agents({"gt_hist": gt, "valid": valid, "is_ego": is_ego},
+                    {"imputed": final, "final": imputed})
+    (printed,) = position_table([corrected_up], worse).text_cells()
+    assert printed[4] == "+0.900"
