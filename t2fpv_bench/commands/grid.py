@@ -1,4 +1,5 @@
-"""`t2fpv-bench grid`: every imputer x predictor x CoFE setting x seed as a run, in parallel."""
+"""`t2fpv-bench grid`: every imputer x predictor x corrector setting x seed as a run, in
+parallel."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from t2fpv_bench.commands import (
     add_folds_argument,
@@ -44,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "grid",
         help="run every imputer x predictor x CoFE x seed combination (the paper's Table III)",
-        description="Run a grid of benchmark runs: every imputer x predictor x CoFE setting x "
+        description="Run a grid of benchmark runs: every imputer x predictor x corrector x "
         "seed is one run directory under --out (named as `t2fpv-bench run` names it), every "
         "(run, fold) one task on a local process pool or a Ray cluster.  The dataset is opened "
         "once and a trainable imputer (NAOMI) is trained once per fold and seed.  Running the "
@@ -56,11 +58,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "linear,smooth,naomi)")
     p.add_argument("--predictors", type=_names, required=True, metavar="NAMES",
                    help="comma-separated predictor names (e.g. vrnn,avrnn,sgnet)")
-    p.add_argument("--cofe", choices=COFE_CHOICES, default="both",
-                   help="runs without CoFE (off), with it (on) or both (default both)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--cofe", choices=COFE_CHOICES, default="both",
+                       help="runs without CoFE (off), with it (on) or both (default both)")
+    which.add_argument("--correctors", type=_names, default=None, metavar="NAMES",
+                       help="comma-separated corrector settings instead of --cofe, 'none' for "
+                       "no corrector (e.g. none,cofe,egofix)")
     p.add_argument("--cofe-mode", choices=("faithful", "e2e"), default=None,
                    help="CoFE training mode (default: CoFE's own, faithful)")
-    add_plugin_option_arguments(p, ("corrector",))  # CoFE's options, e.g. stage=separate
+    # the corrector's options (CoFE's, e.g. stage=separate, or the one corrector of --correctors)
+    add_plugin_option_arguments(p, ("corrector",))
     p.add_argument("--profile", choices=tuple(PROFILES), default="paper",
                    help="training budget (default paper = reference hyperparameters)")
     p.add_argument("--seeds", type=_seeds, default=[1], metavar="N,N",
@@ -91,6 +98,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=handle)
 
 
+def _corrector_options(args: argparse.Namespace
+                       ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """``--corrector-opt`` as (CoFE's options, the other correctors' options by name): they
+    belong to CoFE under ``--cofe``, to the one corrector named in ``--correctors``."""
+    from t2fpv_bench.grid import GridError
+    from t2fpv_bench.grid.plan import NO_CORRECTOR
+
+    opts = plugin_options(args, ("corrector",))["corrector"]
+    if args.correctors is None or not opts:
+        return opts, {}
+    named = [c for c in dict.fromkeys(args.correctors) if c != NO_CORRECTOR]
+    if len(named) != 1:
+        raise GridError(f"--corrector-opt with {len(named)} correctors in --correctors "
+                        f"({', '.join(named) or 'none'}): expected exactly one (run one grid "
+                        "per corrector's options; the grids can share --out)")
+    return (opts, {}) if named[0] == "cofe" else ({}, {named[0]: opts})
+
+
 def handle(args: argparse.Namespace) -> int:
     """Run the grid, print the summary; 1 when any task failed."""
     from t2fpv_bench.grid import GridSpec, run_grid_spec
@@ -100,9 +125,10 @@ def handle(args: argparse.Namespace) -> int:
 
     if args.threads < 1:
         raise RunError("--threads must be at least 1")
+    cofe_options, other_options = _corrector_options(args)
     spec = GridSpec(imputers=args.imputers, predictors=args.predictors, cofe=args.cofe,
-                    cofe_mode=args.cofe_mode,
-                    cofe_options=plugin_options(args, ("corrector",))["corrector"],
+                    correctors=args.correctors, cofe_mode=args.cofe_mode,
+                    cofe_options=cofe_options, corrector_options=other_options,
                     profile=args.profile, seeds=args.seeds,
                     folds=args.folds or FOLDS, dataset=args.dataset, raw=args.raw,
                     out=args.out, threads=args.threads, device=args.device)

@@ -1,5 +1,5 @@
-"""What a grid is: its cells (imputer x predictor x CoFE setting x seed), and the tasks that
-compute them.
+"""What a grid is: its cells (imputer x predictor x corrector setting x seed), and the tasks
+that compute them.
 
 Every cell is one benchmark run (:func:`t2fpv_bench.runs.execute`) in its own run directory under
 the grid's output directory, named as ``t2fpv-bench run`` names it.  The tasks:
@@ -26,8 +26,10 @@ from t2fpv_bench.runs.plugins import PluginSet, trainable
 from t2fpv_bench.seeds import check_seed
 from t2fpv_bench.training.profiles import get_profile
 
-#: ``--cofe`` choices and the corrector settings each stands for.
-COFE_SETTINGS = {"off": (False,), "on": (True,), "both": (False, True)}
+#: The name that stands for "no corrector" in a grid's list of correctors.
+NO_CORRECTOR = "none"
+#: ``--cofe`` choices and the correctors each stands for.
+COFE_SETTINGS = {"off": (NO_CORRECTOR,), "on": ("cofe",), "both": (NO_CORRECTOR, "cofe")}
 #: Task kinds, in the order they run for one cell and fold.
 TASK_KINDS = ("imputer", "fold", "finalize")
 
@@ -38,15 +40,20 @@ class GridError(BenchError):
 
 @dataclass(frozen=True)
 class GridSpec:
-    """Everything that defines a grid.  ``cofe`` is ``off``, ``on`` or ``both``; ``cofe_mode``
-    is CoFE's ``mode`` option (None: its default); ``cofe_options`` are CoFE's other
-    constructor options (``stage``, ``replace``, ...), given to every CoFE cell."""
+    """Everything that defines a grid.  The corrector settings are ``correctors`` (names,
+    ``"none"`` for none, e.g. ``("none", "cofe", "egofix")``) or, when that is None, ``cofe``:
+    ``off``, ``on`` or ``both``.  ``cofe_mode`` is CoFE's ``mode`` option (None: its default);
+    ``cofe_options`` are CoFE's other constructor options (``stage``, ``replace``, ...), given
+    to every CoFE cell; ``corrector_options`` holds the options of the other correctors, by
+    name."""
 
     imputers: Sequence[str]
     predictors: Sequence[str]
     cofe: str = "both"
     cofe_mode: str | None = None
     cofe_options: Mapping[str, Any] = field(default_factory=dict)
+    correctors: Sequence[str] | None = None
+    corrector_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     profile: str = "paper"
     seeds: Sequence[int] = (1,)
     folds: Sequence[str] = FOLDS
@@ -64,13 +71,31 @@ class GridSpec:
             object.__setattr__(self, name, values)
         if self.cofe not in COFE_SETTINGS:
             raise GridError(f"--cofe {self.cofe!r}: expected one of {', '.join(COFE_SETTINGS)}")
+        if self.correctors is None:
+            object.__setattr__(self, "correctors", COFE_SETTINGS[self.cofe])
+            without_cofe = "--cofe off"
+        else:
+            if self.cofe != "both":
+                raise GridError("--cofe and --correctors both given: expected one of them")
+            names = tuple(dict.fromkeys(str(c) for c in self.correctors))
+            if not names or "" in names:
+                raise GridError("--correctors: expected comma-separated corrector names "
+                                f"({NO_CORRECTOR!r} for none), e.g. none,cofe,egofix")
+            object.__setattr__(self, "correctors", names)
+            without_cofe = "--correctors without cofe"
         mode = self.cofe_options.get("mode", self.cofe_mode)
         if self.cofe_mode is not None and mode != self.cofe_mode:
             raise GridError(f"--cofe-mode {self.cofe_mode} contradicts the CoFE option mode="
                             f"{mode}")
-        if self.cofe_options and self.cofe == "off":
-            raise GridError("CoFE options given with --cofe off")
+        if (self.cofe_options or self.cofe_mode is not None) and "cofe" not in self.correctors:
+            raise GridError(f"CoFE options given with {without_cofe}")
+        unused = sorted(set(self.corrector_options) - set(self.correctors))
+        if unused:
+            raise GridError(f"options given for {', '.join(unused)}, which is not among the "
+                            f"grid's correctors ({', '.join(self.correctors)})")
         object.__setattr__(self, "cofe_options", dict(self.cofe_options))
+        object.__setattr__(self, "corrector_options",
+                           {k: dict(v) for k, v in self.corrector_options.items()})
         bad = [f for f in self.folds if f not in FOLDS]
         if bad:
             raise GridError(f"unknown fold {', '.join(bad)}: expected some of {', '.join(FOLDS)}")
@@ -84,14 +109,19 @@ class GridSpec:
 
 @dataclass(frozen=True)
 class Cell:
-    """One run of the grid; ``config`` is its :class:`RunConfig` (``out`` = its run
-    directory, ``folds`` = the grid's folds)."""
+    """One run of the grid; ``corrector`` is its corrector's name (None: none); ``config`` is
+    its :class:`RunConfig` (``out`` = its run directory, ``folds`` = the grid's folds)."""
 
     imputer: str
     predictor: str
-    cofe: bool
+    corrector: str | None
     seed: int
     config: RunConfig
+
+    @property
+    def cofe(self) -> bool:
+        """Whether the cell's corrector is CoFE."""
+        return self.corrector == "cofe"
 
     @property
     def name(self) -> str:
@@ -163,31 +193,40 @@ def check_names(spec: GridSpec) -> dict[str, bool]:
     """Load every plugin the grid names (before any work); return imputer name -> whether
     it trains.  An unknown name raises the registry's error (with the closest names)."""
     trains: dict[str, bool] = {}
-    corrector = "cofe" if True in COFE_SETTINGS[spec.cofe] else None
     for imputer in spec.imputers:
         plugins = PluginSet.from_names({"imputer": imputer}, {})
         trains[imputer] = trainable(plugins.make("imputer"))
     for predictor in spec.predictors:
-        plugins = PluginSet.from_names({"predictor": predictor, "corrector": corrector},
-                                       {"corrector": _cofe_options(spec) if corrector else {}})
-    if corrector:
-        plugins.make("corrector")  # its option values are checked before any work too
+        PluginSet.from_names({"predictor": predictor}, {})
+    for corrector in cell_correctors(spec):
+        if corrector is not None:  # its option values are checked before any work too
+            PluginSet.from_names({"corrector": corrector},
+                                 {"corrector": corrector_options(spec, corrector)}
+                                 ).make("corrector")
     return trains
 
 
-def _cofe_options(spec: GridSpec) -> dict[str, Any]:
-    """The constructor options of every CoFE cell of ``spec``."""
+def cell_correctors(spec: GridSpec) -> list[str | None]:
+    """The grid's corrector settings as cells hold them (None: no corrector)."""
+    return [None if c == NO_CORRECTOR else c for c in spec.correctors or ()]
+
+
+def corrector_options(spec: GridSpec, corrector: str) -> dict[str, Any]:
+    """The constructor options of every ``corrector`` cell of ``spec``."""
+    if corrector != "cofe":
+        return dict(spec.corrector_options.get(corrector, {}))
     mode = {} if spec.cofe_mode is None else {"mode": spec.cofe_mode}
     return {**spec.cofe_options, **mode}
 
 
-def cell_config(spec: GridSpec, imputer: str, predictor: str, cofe: bool, seed: int,
+def cell_config(spec: GridSpec, imputer: str, predictor: str, corrector: str | None, seed: int,
                 dataset: Path) -> RunConfig:
     """The run config of one cell, its run directory under ``spec.out`` named by the library
-    (``<imputer>-<cofe|none>-<predictor>-<profile>-seed<N>``)."""
+    (``<imputer>-<corrector|none>-<predictor>-<profile>-seed<N>``)."""
     config = RunConfig(
-        imputer=imputer, predictor=predictor, corrector="cofe" if cofe else None,
-        corrector_options=_cofe_options(spec) if cofe else {}, profile=spec.profile,
+        imputer=imputer, predictor=predictor, corrector=corrector,
+        corrector_options={} if corrector is None else corrector_options(spec, corrector),
+        profile=spec.profile,
         folds=spec.folds, seed=int(seed), dataset=dataset, out=None, threads=spec.threads,
         device=spec.device, progress=False)
     return replace(config, out=Path(spec.out) / default_run_dir(config).name)
@@ -214,9 +253,9 @@ def plan_grid(spec: GridSpec, dataset: Path, trains: dict[str, bool], cache: str
     """The cells of ``spec`` on the built dataset ``dataset`` and their unfinished tasks.
     Fold tasks are ordered fold by fold, so that many cells can start at once; one imputer
     task per (trainable imputer, fold, seed) that an unfinished fold task needs."""
-    cells = [Cell(imp, pred, cofe, seed, cell_config(spec, imp, pred, cofe, seed, dataset))
+    cells = [Cell(imp, pred, cor, seed, cell_config(spec, imp, pred, cor, seed, dataset))
              for seed in spec.seeds for imp in spec.imputers for pred in spec.predictors
-             for cofe in COFE_SETTINGS[spec.cofe]]
+             for cor in cell_correctors(spec)]
     names = [c.name for c in cells]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)

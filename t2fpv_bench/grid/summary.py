@@ -17,7 +17,8 @@ def cell_summary(cell: Cell, plan: Plan, outcome: GridOutcome) -> dict[str, Any]
     this grid, ``missing`` when it has no record)."""
     row: dict[str, Any] = {
         "run": cell.name, "dir": str(cell.run_dir), "imputer": cell.imputer,
-        "predictor": cell.predictor, "cofe": cell.cofe, "seed": cell.seed,
+        "predictor": cell.predictor, "corrector": cell.corrector, "cofe": cell.cofe,
+        "seed": cell.seed,
         "status": "missing", "folds": {}, "average": None,
     }
     path = cell.run_dir / "result.json"
@@ -52,17 +53,17 @@ def summarize(plan: Plan, outcome: GridOutcome) -> dict[str, Any]:
 
 
 def summary_table(summary: dict[str, Any]) -> Table:
-    """Imputer, CoFE, predictor, seed, finished folds, fold-average minADE and minFDE (m) and
-    status of every cell."""
+    """Imputer, corrector, predictor, seed, finished folds, fold-average minADE and minFDE (m)
+    and status of every cell."""
     folds = summary["folds"]
-    table = Table(["imputer", "CoFE", "predictor", "seed", "folds", "minADE", "minFDE",
+    table = Table(["imputer", "corrector", "predictor", "seed", "folds", "minADE", "minFDE",
                    "status"], digits=4,
                   title=f"grid {summary['out']} ({summary['profile']} profile; average over "
                   f"{', '.join(folds)})",
                   align=["l", "l", "l", "r", "r", "r", "r", "l"])
     for c in summary["cells"]:
         avg = c["average"] or {}
-        table.add(c["imputer"], "on" if c["cofe"] else "off", c["predictor"], c["seed"],
+        table.add(c["imputer"], c["corrector"] or "none", c["predictor"], c["seed"],
                   f"{len(c['folds'])}/{len(folds)}", avg.get("min_ade"), avg.get("min_fde"),
                   c["status"])
     failed = summary["tasks"]["failed"]

@@ -11,12 +11,13 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from t2fpv_bench import cli
-from t2fpv_bench.runs import RunConfig, run
+from t2fpv_bench.runs import RunConfig, default_run_dir, run
 from tests import support
 
 REPO = Path(__file__).resolve().parents[2]
@@ -96,7 +97,8 @@ def test_ray_gives_the_numbers_of_the_local_pool(local_grid, tiny_ds, tmp_path, 
     assert _fold_tests(tmp_path / "g") == _fold_tests(out)
     assert len(list((tmp_path / "cache" / "imputers").glob("*/model.pt"))) == 1
     header, *rows = table.splitlines()
-    assert header == "imputer,CoFE,predictor,seed,folds,minADE,minFDE,status" and len(rows) == 4
+    assert header == "imputer,corrector,predictor,seed,folds,minADE,minFDE,status"
+    assert len(rows) == 4
 
 
 def test_failing_cell_is_reported_and_the_others_finish(tiny_ds, tmp_path, capsys,
@@ -167,3 +169,64 @@ def test_cofe_mode_options_and_workers_reach_the_grid(tmp_path, monkeypatch, cap
     spec = seen["spec"]
     assert spec.cofe_mode == "e2e" and spec.cofe_options == {"replace": "all"}
     assert seen["kw"]["jobs"] == 2 and seen["kw"]["executor"] == "local"
+
+
+def test_correctors_and_their_options_reach_the_grid(tmp_path, monkeypatch, capsys):
+    import t2fpv_bench.grid as grid
+
+    seen = {}
+
+    def fake(spec, **kw):
+        seen["spec"] = spec
+        return {"failures": [], "cells": []}
+
+    monkeypatch.setattr(grid, "run_grid_spec", fake)
+    base = ["grid", "--imputers", "linear", "--predictors", "vrnn", "--out", str(tmp_path),
+            "--json"]
+    assert cli.main([*base, "--correctors", "none,egofix", "--corrector-opt",
+                     "hidden_size=16"]) == 0
+    spec = seen["spec"]
+    # Catches: the options given to CoFE (as under --cofe) instead of the one corrector named.
+    assert spec.correctors == ("none", "egofix") and spec.cofe_options == {}
+    assert spec.corrector_options == {"egofix": {"hidden_size": 16}}
+    assert cli.main([*base, "--correctors", "none,cofe", "--corrector-opt",
+                     "replace=all"]) == 0
+    assert seen["spec"].cofe_options == {"replace": "all"}
+    assert seen["spec"].corrector_options == {}
+    capsys.readouterr()
+    # several correctors: whose options they are is ambiguous, so they are refused
+    assert cli.main([*base, "--correctors", "cofe,egofix", "--corrector-opt", "e2e=true"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--corrector-opt with 2 correctors" in err[0]
+    with pytest.raises(SystemExit):  # argparse: --cofe and --correctors exclude each other
+        cli.main([*base, "--cofe", "on", "--correctors", "cofe"])
+
+
+def test_a_grid_over_correctors_runs_egofix_cells_as_run_would(tiny_ds, tmp_path, monkeypatch,
+                                                                capsys):
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("PYTHONPATH", str(REPO))
+    rc = cli.main(["grid", "--imputers", "linear", "--predictors", TINY, "--correctors",
+                   "none,egofix", "--corrector-opt", "hidden_size=8", "--profile", "smoke",
+                   "--folds", "eth", "--dataset", str(tiny_ds), "--out", str(tmp_path / "g"),
+                   "--workers", "1", "--no-progress", "--json"])
+    assert rc == 0
+    cells = {c["run"]: c for c in json.loads(capsys.readouterr().out)["cells"]}
+    config = RunConfig(imputer="linear", predictor=TINY, corrector="egofix",
+                       corrector_options={"hidden_size": 8}, profile="smoke", folds=("eth",),
+                       dataset=tiny_ds, progress=False)
+    name = default_run_dir(config).name  # options make part of the name, as for `run`
+    # Catches: the egofix cell run without its corrector or its option, the summary's
+    # corrector column wrong, the grid's numbers differing from `run`'s for the same cell.
+    assert {n: (c["corrector"], c["cofe"]) for n, c in cells.items()} == {
+        "linear-none-tiny-smoke-seed1": (None, False),
+        name: ("egofix", False)}
+    assert name.startswith("linear-egofix")
+    rec = json.loads((tmp_path / "g" / name / "result.json").read_text())
+    assert rec["plugins"]["corrector"]["name"] == "egofix"
+    assert rec["plugin_options"]["corrector"] == {"hidden_size": 8}
+    alone = tmp_path / "alone"
+    run(replace(config, out=alone))
+    ours = json.loads((alone / "folds" / "eth.json").read_text())["test"]
+    grid_fold = tmp_path / "g" / name / "folds" / "eth.json"
+    assert json.loads(grid_fold.read_text())["test"] == ours

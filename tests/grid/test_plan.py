@@ -123,3 +123,40 @@ def test_cofe_options_reach_every_cofe_cell(tmp_path):
     check_names(spec)
     with pytest.raises(RunError, match="stage"):  # a bad value fails before any work
         check_names(_spec(tmp_path, cofe_options={"stage": "apart"}))
+
+
+def test_correctors_list_gives_one_cell_per_corrector_with_its_own_options(tmp_path):
+    spec = _spec(tmp_path / "g", imputers=["linear"], seeds=[1], cofe="both",
+                 correctors=["none", "cofe", "egofix", "cofe"], cofe_mode="e2e",
+                 corrector_options={"egofix": {"hidden_size": 16}})
+    plan = plan_grid(spec, tmp_path / "ds", {"linear": False}, "cache")
+    by = {c.corrector: c for c in plan.cells}
+    # Catches: "none" loaded as a plugin name, a repeated name giving two cells, one
+    # corrector's options given to another, the run directory not named after the corrector.
+    assert list(by) == [None, "cofe", "egofix"]
+    assert by[None].config.corrector is None and by[None].config.corrector_options == {}
+    assert by["cofe"].config.corrector_options == {"mode": "e2e"} and by["cofe"].cofe
+    assert by["egofix"].config.corrector_options == {"hidden_size": 16}
+    assert not by["egofix"].cofe
+    alone = RunConfig(imputer="linear", predictor=TINY, corrector="egofix", profile="smoke",
+                      corrector_options={"hidden_size": 16})
+    assert by["egofix"].name == default_run_dir(alone).name
+    assert by[None].name == "linear-none-tiny-smoke-seed1"
+    check_names(spec)
+    with pytest.raises(PluginError, match="did you mean 'egofix'"):
+        check_names(_spec(tmp_path, correctors=["none", "egofx"]))
+    with pytest.raises(RunError, match="hidden_size"):  # a bad value fails before any work
+        check_names(_spec(tmp_path, correctors=["egofix"],
+                          corrector_options={"egofix": {"hidden_size": 0}}))
+
+
+@pytest.mark.parametrize(("kw", "needle"), [
+    ({"cofe": "on", "correctors": ["cofe"]}, "--cofe and --correctors both given"),
+    ({"correctors": []}, "--correctors: expected comma-separated corrector names"),
+    ({"correctors": ["none", "egofix"], "cofe_mode": "e2e"},
+     "CoFE options given with --correctors without cofe"),
+    ({"correctors": ["none"], "corrector_options": {"egofix": {"hidden_size": 8}}},
+     "options given for egofix, which is not among the grid's correctors")])
+def test_corrector_list_errors(kw, needle):
+    with pytest.raises(GridError, match=needle):
+        GridSpec(**{"imputers": ["linear"], "predictors": ["vrnn"], **kw})
