@@ -93,6 +93,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                      "(default $T2FPV_BENCH_RAW); the build is cached")
     p.add_argument("--out", type=Path, default=Path("runs"),
                    help="directory of the run directories (default runs, as `t2fpv-bench run`)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="run nothing: print per cell the folds finished, those still to run and "
+                   "their estimated time (--no-estimate: without timing any step)")
+    p.add_argument("--no-estimate", action="store_true",
+                   help="with --dry-run: skip the estimate (it times a few training steps of "
+                   "each method)")
     p.add_argument("--no-progress", action="store_true", help="no status line")
     add_output_arguments(p, json_help='print only the grid summary (JSON)')
     p.set_defaults(func=handle)
@@ -118,7 +124,7 @@ def _corrector_options(args: argparse.Namespace
 
 def handle(args: argparse.Namespace) -> int:
     """Run the grid, print the summary; 1 when any task failed."""
-    from t2fpv_bench.grid import GridSpec, run_grid_spec
+    from t2fpv_bench.grid import GridError, GridSpec, run_grid_spec
     from t2fpv_bench.grid.summary import summary_table
     from t2fpv_bench.raw import FOLDS
     from t2fpv_bench.runs import RunError
@@ -132,6 +138,18 @@ def handle(args: argparse.Namespace) -> int:
                     profile=args.profile, seeds=args.seeds,
                     folds=args.folds or FOLDS, dataset=args.dataset, raw=args.raw,
                     out=args.out, threads=args.threads, device=args.device)
+    if args.dry_run:
+        from t2fpv_bench.grid import preview_grid
+        from t2fpv_bench.grid.summary import preview_table
+
+        preview = preview_grid(spec, jobs=args.jobs, estimate=not args.no_estimate,
+                               progress=not args.no_progress)
+        print(json.dumps(preview, indent=2, allow_nan=False) if args.json
+              else preview_table(preview).render(args.format))
+        return 0
+    if args.no_estimate:
+        raise GridError("--no-estimate goes with --dry-run (a grid that runs prints its "
+                        "estimate on the status stream only)")
     summary = run_grid_spec(spec, executor=args.executor, jobs=args.jobs, address=args.address,
                             gpus_per_task=args.gpus_per_task, progress=not args.no_progress)
     if args.json:

@@ -71,3 +71,31 @@ def summary_table(summary: dict[str, Any]) -> Table:
         table.notes.append(f"{failed} task(s) failed; run the same command again to retry "
                            "them (finished folds are kept)")
     return table
+
+
+def preview_table(preview: dict[str, Any]) -> Table:
+    """Per cell of :func:`~t2fpv_bench.grid.preview_grid`: names, the folds finished and those
+    still to run, and the estimated time of the latter."""
+    from t2fpv_bench.tables import format_duration, plural
+
+    def when(seconds: float | None) -> str:
+        return "-" if seconds is None else format_duration(seconds) if seconds else "done"
+
+    tasks = preview["tasks"]
+    table = Table(["imputer", "corrector", "predictor", "seed", "finished", "to run",
+                   "estimated"],
+                  title=f"grid {preview['out']} ({preview['profile']} profile, dataset "
+                  f"{preview['dataset'][:12]}): not run (--dry-run)",
+                  align=["l", "l", "l", "r", "l", "l", "r"])
+    for c in preview["cells"]:
+        table.add(c["imputer"], c["corrector"] or "none", c["predictor"], c["seed"],
+                  " ".join(c["finished"]) or "-", " ".join(c["to_run"]) or "-",
+                  when(c["estimated_s"]))
+    table.notes.append(
+        f"{plural(tasks['fold'], 'fold task')}, {plural(tasks['imputer'], 'imputer stage')} "
+        f"and {plural(tasks['records'], 'record')} to run; "
+        f"{plural(tasks['folds_finished'], 'fold')} already finished; " + (
+            "not estimated (--no-estimate)" if preview["estimated_s"] is None else
+            f"estimated {when(preview['estimated_s'])} of work on this machine (one task at "
+            "a time; an imputer stage shared by cells is counted in each)"))
+    return table

@@ -153,7 +153,8 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
 def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
                       settings: StageSettings, device: str, threads: int,
                       progress: bool) -> dict[str, Any]:
-    """:func:`estimate_run` (the imputer stage with the profile's settings for it); with
+    """:func:`estimate_run` (the imputer stage with the profile's settings for it), timed on
+    the run's ``threads`` torch threads (this process's count is restored after); with
     ``progress`` the estimate is printed to stderr, with a hint when a ``paper`` run is long."""
     import sys
 
@@ -161,7 +162,12 @@ def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list
     from t2fpv_bench.tables import format_duration, plural
 
     imp_settings = imputer_stage_settings(plugins.classes["imputer"], profile)
-    est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, device)
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(threads))  # a grid's parent process has torch's default count
+    try:
+        est = estimate_run(plugins, ds, profile, folds, settings, imp_settings, device)
+    finally:
+        torch.set_num_threads(before)
     if progress:
         where = f"{device}, {threads} thread{'s' if threads > 1 else ''}"
         print(f"estimated time: {format_duration(est['estimated_s'])} for "
@@ -179,14 +185,16 @@ def estimate_grid(configs: list[tuple[Any, list[str]]], ds: Any) -> dict[str, An
     """Estimated seconds of the runs ``(RunConfig, folds still to run)`` of a grid, each as
     :func:`estimate_run` estimates the run (its plugins, profile and stage settings as ``run``
     builds them; runs that differ only in their seed are timed once).  An imputer stage shared
-    by several runs is counted in each, so ``estimated_s`` is an upper bound."""
+    by several runs is counted in each, so ``estimated_s`` is an upper bound; ``per_run_s``
+    holds each run's share, in the order of ``configs``."""
     from t2fpv_bench.runs.plugins import stage_owner
     from t2fpv_bench.training.profiles import resolve_profile
 
     timed: dict[str, dict[str, float]] = {}
-    total = 0.0
+    per_run: list[float] = []
     for config, folds in configs:
         if not folds:
+            per_run.append(0.0)
             continue
         key = repr((config.imputer, config.corrector, config.predictor,
                     *(config.options(k) for k in ("imputer", "corrector", "predictor")),
@@ -200,5 +208,5 @@ def estimate_grid(configs: list[tuple[Any, list[str]]], ds: Any) -> dict[str, An
             timed[key] = announce_estimate(plugins, ds, profile, list(config.folds), settings,
                                            config.device, config.threads,
                                            progress=False)["per_fold_s"]
-        total += sum(timed[key][f] for f in folds)
-    return {"estimated_s": total, "runs_timed": len(timed)}
+        per_run.append(sum(timed[key][f] for f in folds))
+    return {"estimated_s": sum(per_run), "runs_timed": len(timed), "per_run_s": per_run}

@@ -230,3 +230,33 @@ def test_a_grid_over_correctors_runs_egofix_cells_as_run_would(tiny_ds, tmp_path
     ours = json.loads((alone / "folds" / "eth.json").read_text())["test"]
     grid_fold = tmp_path / "g" / name / "folds" / "eth.json"
     assert json.loads(grid_fold.read_text())["test"] == ours
+
+
+def test_dry_run_lists_finished_and_remaining_folds_and_runs_nothing(tiny_ds, tmp_path,
+                                                                    monkeypatch, capsys):
+    monkeypatch.setenv("T2FPV_BENCH_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "g"
+    done = RunConfig(imputer="linear", predictor=TINY, profile="smoke", folds=("eth",),
+                     dataset=tiny_ds, out=out / "linear-none-tiny-smoke-seed1", progress=False)
+    run(done)  # one fold of one cell finished by `run`
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    argv = ["grid", "--imputers", "linear", "--predictors", TINY, "--cofe", "both",
+            "--profile", "smoke", "--folds", "eth", "hotel", "--dataset", str(tiny_ds),
+            "--out", str(out), "--dry-run", "--no-progress"]
+    assert cli.main([*argv, "--json"]) == 0
+    preview = json.loads(capsys.readouterr().out)
+    cells = {c["run"]: c for c in preview["cells"]}
+    # Catches: a finished fold listed as to run (or the reverse), a dry run that trains or
+    # creates run directories, finished work given estimated time.
+    assert {n: (c["finished"], c["to_run"]) for n, c in cells.items()} == {
+        "linear-none-tiny-smoke-seed1": (["eth"], ["hotel"]),
+        "linear-cofe-tiny-smoke-seed1": ([], ["eth", "hotel"])}
+    assert preview["tasks"] == {"imputer": 0, "fold": 3, "records": 2, "folds_finished": 1}
+    assert all(c["estimated_s"] > 0 for c in cells.values())
+    assert preview["estimated_s"] == pytest.approx(sum(c["estimated_s"] for c in cells.values()))
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    assert cli.main([*argv, "--no-estimate"]) == 0
+    text = capsys.readouterr().out
+    assert "eth hotel" in text and "not estimated (--no-estimate)" in text
+    assert cli.main([*argv[:-2], "--no-estimate"]) == 2  # only with --dry-run
+    assert "--no-estimate goes with --dry-run" in capsys.readouterr().err

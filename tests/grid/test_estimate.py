@@ -35,7 +35,9 @@ def test_grid_estimate_sums_the_unfinished_folds_and_times_each_method_once(
                                   (_config(2), ["eth", "hotel"]),  # the same method, seed 2
                                   (_config(3), []),  # finished
                                   (_config(1, "cofe"), ["hotel"])], ds=None)
-    assert est == {"estimated_s": 10 + 110 + 10000, "runs_timed": 2}
+    # Catches: a cell's share given to another cell, a finished cell given time.
+    assert est == {"estimated_s": 10 + 110 + 10000, "runs_timed": 2,
+                   "per_run_s": [10.0, 110.0, 0.0, 10000.0]}
     smoke = get_profile("smoke")
     assert [c[1:] for c in calls] == [(("eth", "hotel"), "smoke", smoke.epochs, False)] * 2
     assert calls[0][0] is None and calls[1][0] is not None

@@ -79,3 +79,29 @@ def test_a_corrector_trained_alone_is_a_stage_of_its_own(tiny_ds, monkeypatch) -
         imputer="linear", predictor="tests.support:TinyPredictor", corrector="cofe")), ds, prof,
         ["eth"], settings, None)
     assert (joint["train_step_s"], joint["corrector_step_s"]) == (2.0, 0.0)
+
+
+def test_the_estimate_is_timed_on_the_runs_thread_count(monkeypatch) -> None:
+    import torch
+
+    seen = []
+
+    def fake(plugins, ds, profile, folds, settings, imputer_settings, device):
+        seen.append(torch.get_num_threads())
+        return {"estimated_s": 1.0, "per_fold_s": {"eth": 1.0}, "train_step_s": 0.1,
+                "corrector_step_s": 0.0}
+
+    monkeypatch.setattr(E, "estimate_run", fake)
+    plugins = PluginSet.load(RunConfig(imputer="linear", predictor="tests.support:TinyPredictor"))
+    prof = Profile("p", epochs=1, max_train_batches=None, max_val_scenes=None,
+                   imputer_epochs=None, description="test")
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        E.announce_estimate(plugins, None, prof, ["eth"], None, "cpu", 1, progress=False)
+        # Catches: a grid's parent process timing its cells on torch's default thread count
+        # (measured: a VRNN step 100x slower on a busy 2-core machine, a 23 h "estimate"),
+        # and the caller's own thread count not restored afterwards.
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
