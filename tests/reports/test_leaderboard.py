@@ -186,8 +186,12 @@ def test_baselines_join_every_group_of_their_dataset() -> None:
     five = by[(HASH_A, "paper", FOLDS)]
     assert [(r.name, r.rank, r.min_ade) for r in five.rows] == [
         ("m", 1, 2.5), ("linear + cv (harness baseline)", 2, 3.0)]
+    # catches: the baseline labelled with what the group's trained rows are ("paper
+    # protocol", "budget profile"), which its untrained numbers are not
+    assert [r.label for r in five.rows] == ["paper protocol", "untrained"]
     two = by[(HASH_A, "quick", ("eth", "hotel"))]
     assert [(r.kind, r.min_ade) for r in two.rows] == [("external", 1.0), ("baseline", 1.5)]
+    assert [r.label for r in two.rows] == ["partial folds"] * 2
     # catches: the baseline's row labelled with the group's training profile (it trained
     # under none), in the ranking table and in the CSV of every group
     table = lb.ranking_table(two)
