@@ -4,8 +4,13 @@ Before the first fold trains, one training step of the corrector + predictor sta
 trainable imputer's stage, and of a corrector that trains in a stage of its own first, whose
 validation imputes and corrects) is timed on a real batch of the first fold, on copies of the
 plugins (the run itself is unaffected: every fold reseeds and builds its plugins anew), and
-so is inference of a chunk of validation scenes.  The estimate scales those times by the
-profile's epochs, batches, validation and test scenes of every fold.
+so is inference of a chunk of validation scenes.  Both take scenes spread evenly over their
+split, and both times are divided by the agents they held: the cost of a step and of scoring
+grows with the agents, and the splits differ in agents per scene by up to 4x (univ's test
+split 8.2, its train and val splits 2.2; the first scenes of a split are not typical either).
+The estimate scales the per-agent times by the agents of every fold's train batches (the
+profile's epochs and batch cap), validation scenes (its cap) and test split.  A cost that grows
+faster than the agents (A-VRNN's attention within a scene) is taken as linear.
 """
 
 from __future__ import annotations
@@ -51,29 +56,39 @@ def _step_time(modules: list[torch.nn.Module], loss_fn: Any) -> float:
     return _time(step, STEPS)
 
 
-def fold_seconds(sizes: dict[str, int], max_val_scenes: int | None,
+def fold_seconds(sizes: dict[str, tuple[int, int]], max_val_scenes: int | None,
                  settings: StageSettings | None, step_s: float,
                  imputer_settings: StageSettings | None, imputer_step_s: float,
                  infer_s: float,
                  corrector: tuple[StageSettings, float, float] | None = None) -> float:
-    """Estimated seconds of one fold: every epoch of each trained stage (its train batches,
-    capped by ``max_train_batches``, at ``step_s`` a step, then the validation scenes, capped
-    by ``max_val_scenes``, at ``infer_s`` a scene), then the complete test split.  ``sizes``:
-    scenes per split; a stage whose settings are None does not train.  ``corrector``: a
-    corrector trained in a stage of its own first (``(settings, step_s, val_s_per_scene)``,
-    validated by imputing and correcting)."""
-    val_scenes = min(sizes["val"], max_val_scenes or sizes["val"])
-    seconds = sizes["test"] * infer_s
+    """Estimated seconds of one fold: every epoch of each trained stage (the agents of its
+    train batches, the batches capped by ``max_train_batches``, at ``step_s`` an agent, then
+    the agents of the validation scenes, capped by ``max_val_scenes``, at ``infer_s`` an
+    agent), then the complete test split's agents.  ``sizes``: ``(scenes, agents)`` per split;
+    a capped part of a split holds its share of the agents.  A stage whose settings are None
+    does not train.  ``corrector``: a corrector trained in a stage of its own first
+    (``(settings, step_s, val_s)`` per agent, validated by imputing and correcting)."""
+    (train_scenes, train_agents), (val_scenes, val_agents) = sizes["train"], sizes["val"]
+    val_used = min(val_scenes, max_val_scenes or val_scenes)
+    val_share = val_agents * val_used / max(val_scenes, 1)
+    seconds = sizes["test"][1] * infer_s
     stages = [(settings, step_s, infer_s), (imputer_settings, imputer_step_s, infer_s),
               corrector or (None, 0.0, 0.0)]
     for s, per_step, per_val in stages:
         if s is None:
             continue
-        batches = math.ceil(sizes["train"] / s.batch_scenes)
-        if s.max_train_batches is not None:
-            batches = min(batches, s.max_train_batches)
-        seconds += s.epochs * (batches * per_step + val_scenes * per_val)
+        batches = math.ceil(train_scenes / s.batch_scenes)
+        used = batches if s.max_train_batches is None else min(batches, s.max_train_batches)
+        trained = train_agents * used / max(batches, 1)
+        seconds += s.epochs * (trained * per_step + val_share * per_val)
     return seconds
+
+
+def spread(n: int, total: int) -> np.ndarray:
+    """``min(n, total)`` scene indices spread evenly over ``range(total)``, ascending."""
+    if total <= 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.linspace(0, total - 1, min(n, total)).round().astype(np.int64))
 
 
 def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str],
@@ -92,8 +107,9 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
         np.random.set_state(np_state)
         train = ds.split(folds[0], "train")
         tb = train.training_batch()
-        scenes = np.arange(min(settings.batch_scenes, tb.num_scenes))
+        scenes = spread(settings.batch_scenes, tb.num_scenes)
         batch = tb.to_torch().select_scenes(scenes)
+        agents = max(batch.num_agents, 1)
         imp_step = 0.0
         if trainable(imputer):
             imp = copy.deepcopy(imputer).train()
@@ -119,32 +135,35 @@ def estimate_run(plugins: PluginSet, ds: Any, profile: Profile, folds: list[str]
 
         step = _step_time(stage, stage_loss) if stage else 0.0
         val = ds.split(folds[0], "val").training_batch().inference()
-        chunk = val.select_scenes(np.arange(min(INFER_SCENES, val.num_scenes)))
+        chunk = val.select_scenes(spread(INFER_SCENES, val.num_scenes))
+        chunk_agents = max(chunk.num_agents, 1)
         if predictor is None:
-            infer = _time(lambda: impute_history(chunk, imputer, corrector),
-                          1) / max(chunk.num_scenes, 1)
+            infer = _time(lambda: impute_history(chunk, imputer, corrector), 1) / chunk_agents
         else:
             infer = _time(lambda: run_inference(chunk, imputer, predictor, corrector, k=K),
-                          1) / max(chunk.num_scenes, 1)
+                          1) / chunk_agents
         corr_stage = None
         if separate:
             alone = copy.deepcopy(corrector).train()
             corr_stage = (
                 profile.stage_settings(type(corrector).training_spec, type(corrector).name),
                 _step_time([alone], lambda: alone.loss(batch, hist)[0]),
-                _time(lambda: impute_history(chunk, imputer, corrector), 1)
-                / max(chunk.num_scenes, 1))
+                _time(lambda: impute_history(chunk, imputer, corrector), 1) / chunk_agents)
 
     per_fold = {}
     for fold in folds:
-        sizes = {split: ds.split(fold, split).num_scenes for split in ("train", "val", "test")}
-        per_fold[fold] = fold_seconds(sizes, profile.max_val_scenes, settings if stage else None,
-                                      step, imputer_settings if imp_step else None, imp_step,
-                                      infer, corr_stage)
+        sizes = {split: (sp.num_scenes, sp.num_agents) for split in ("train", "val", "test")
+                 for sp in [ds.split(fold, split)]}
+        per_fold[fold] = fold_seconds(
+            sizes, profile.max_val_scenes, settings if stage else None, step / agents,
+            imputer_settings if imp_step else None, imp_step / agents, infer,
+            None if corr_stage is None else (corr_stage[0], corr_stage[1] / agents,
+                                             corr_stage[2]))
     total = sum(per_fold.values())
     return {"estimated_s": total, "per_fold_s": per_fold, "train_step_s": step,
+            "train_step_agents": batch.num_agents,
             "corrector_step_s": corr_stage[1] if corr_stage else 0.0,
-            "imputer_step_s": imp_step, "inference_s_per_scene": infer, "device": device,
+            "imputer_step_s": imp_step, "inference_s_per_agent": infer, "device": device,
             "profile": profile.name, "plugins": {k: plugin_label(v) for k, v in
                                                  (("imputer", imputer),
                                                   ("predictor", predictor)) if v is not None}}
@@ -171,8 +190,8 @@ def announce_estimate(plugins: PluginSet, ds: Any, profile: Profile, folds: list
     if progress:
         where = f"{device}, {threads} thread{'s' if threads > 1 else ''}"
         print(f"estimated time: {format_duration(est['estimated_s'])} for "
-              f"{plural(len(folds), 'fold')} on this machine ({where}; a training step "
-              f"~{est['train_step_s']:.2f} s" + (
+              f"{plural(len(folds), 'fold')} on this machine ({where}; a training step of "
+              f"{plural(est['train_step_agents'], 'agent')} ~{est['train_step_s']:.2f} s" + (
                   f"; the corrector's own stage ~{est['corrector_step_s']:.2f} s a step"
                   if est["corrector_step_s"] else "") + ")", file=sys.stderr)
         if profile.name == "paper" and est["estimated_s"] > 3600:

@@ -16,16 +16,30 @@ from t2fpv_bench.training.profiles import Profile
 
 
 def test_fold_seconds_by_hand() -> None:
-    sizes = {"train": 100, "val": 50, "test": 40}
+    # (scenes, agents): 100 train scenes of 4 agents, 50 val scenes of 2, 40 test scenes of 10
+    sizes = {"train": (100, 400), "val": (50, 100), "test": (40, 400)}
     stage = StageSettings(epochs=2, lr=1e-3, batch_scenes=32, max_train_batches=3)
-    # test 40 x 0.1; 2 epochs x (3 capped batches x 1.0 s + 10 capped val scenes x 0.1 s)
-    assert E.fold_seconds(sizes, 10, stage, 1.0, None, 0.0, 0.1) == pytest.approx(12.0)
-    # no cap: 4 batches of 32 and all 50 val scenes
+    # Catches: scenes counted where agents cost (the test split's 400 agents, not 40 scenes),
+    # a capped stage charged for every batch, the val cap ignored.
+    # test 400 x 0.01; 2 epochs x (3 of 4 batches: 300 agents x 0.01 s + 10 of 50 val scenes:
+    # 20 agents x 0.01 s)
+    assert E.fold_seconds(sizes, 10, stage, 0.01, None, 0.0, 0.01) == pytest.approx(
+        4 + 2 * (3 + 0.2))
+    # no cap: all 400 train agents and all 100 val agents
     free = StageSettings(epochs=2, lr=1e-3, batch_scenes=32)
-    assert E.fold_seconds(sizes, None, free, 1.0, None, 0.0, 0.1) == pytest.approx(22.0)
-    # an imputer stage of its own batch size (10 batches of 10), one epoch, 0.5 s a step
-    imp = StageSettings(epochs=1, lr=1e-3, batch_scenes=10)
-    assert E.fold_seconds(sizes, 10, None, 0.0, imp, 0.5, 0.1) == pytest.approx(4 + 5 + 1)
+    assert E.fold_seconds(sizes, None, free, 0.01, None, 0.0, 0.01) == pytest.approx(
+        4 + 2 * (4 + 1))
+    # an imputer stage of its own batch size and cap (5 of 10 batches), one epoch
+    imp = StageSettings(epochs=1, lr=1e-3, batch_scenes=10, max_train_batches=5)
+    assert E.fold_seconds(sizes, 10, None, 0.0, imp, 0.05, 0.01) == pytest.approx(
+        4 + 200 * 0.05 + 0.2)
+
+
+def test_timed_scenes_are_spread_over_the_split() -> None:
+    # Catches: the first scenes timed (a split's first scenes hold fewer agents than its
+    # average: 58 agents in eth's first 32 train scenes, 160 on average), an index past the end.
+    assert E.spread(4, 10).tolist() == [0, 3, 6, 9]
+    assert E.spread(32, 5).tolist() == [0, 1, 2, 3, 4] and E.spread(3, 0).size == 0
 
 
 def test_estimate_run_applies_the_profiles_caps(tiny_ds, monkeypatch) -> None:
@@ -38,14 +52,19 @@ def test_estimate_run_applies_the_profiles_caps(tiny_ds, monkeypatch) -> None:
     settings = StageSettings(epochs=3, lr=1e-3, batch_scenes=32, max_train_batches=1)
     folds = ["eth", "hotel"]
     est = E.estimate_run(plugins, ds, prof, folds, settings, None)
-    n_val0 = ds.split("eth", "val").num_scenes
-    infer = 0.5 / min(E.INFER_SCENES, n_val0)
-    assert est["inference_s_per_scene"] == pytest.approx(infer)
+    val0 = ds.split("eth", "val").training_batch().inference()
+    chunk_agents = val0.select_scenes(E.spread(E.INFER_SCENES, val0.num_scenes)).num_agents
+    infer = 0.5 / chunk_agents
+    assert est["inference_s_per_agent"] == pytest.approx(infer)
     assert est["train_step_s"] == 2.0
+    step = 2.0 / est["train_step_agents"]
     for fold in folds:
-        n_val, n_test = (ds.split(fold, s).num_scenes for s in ("val", "test"))
+        (n_train, a_train), (n_val, a_val), (_, a_test) = (
+            (sp.num_scenes, sp.num_agents) for sp in (ds.split(fold, s)
+                                                      for s in ("train", "val", "test")))
         assert n_val > 1  # so that the validation cap changes the estimate
-        expect = n_test * infer + 3 * (1 * 2.0 + 1 * infer)
+        batches = math.ceil(n_train / 32)
+        expect = a_test * infer + 3 * (a_train / batches * step + a_val / n_val * infer)
         assert est["per_fold_s"][fold] == pytest.approx(expect)
     assert est["estimated_s"] == pytest.approx(sum(est["per_fold_s"].values()))
     assert math.isfinite(est["estimated_s"])
@@ -69,11 +88,18 @@ def test_a_corrector_trained_alone_is_a_stage_of_its_own(tiny_ds, monkeypatch) -
     # inside the predictor's step although it is frozen by then.
     assert (est["train_step_s"], est["corrector_step_s"]) == (3.0, 2.0)
     c = prof.stage_settings(CoFE.training_spec, "cofe")
-    n_train, n_val, n_test = (ds.split("eth", s).num_scenes for s in ("train", "val", "test"))
-    infer = 0.5 / min(E.INFER_SCENES, n_val)
-    c_batches = min(math.ceil(n_train / c.batch_scenes), c.max_train_batches or n_train)
-    expect = n_test * infer + 3 * (1 * 3.0 + 1 * infer) + c.epochs * (c_batches * 2.0
-                                                                      + 1 * infer)
+    (n_train, a_train), (n_val, a_val), (_, a_test) = (
+        (sp.num_scenes, sp.num_agents) for sp in (ds.split("eth", s)
+                                                  for s in ("train", "val", "test")))
+    val0 = ds.split("eth", "val").training_batch().inference()
+    infer = 0.5 / val0.select_scenes(E.spread(E.INFER_SCENES, val0.num_scenes)).num_agents
+    assert est["inference_s_per_agent"] == pytest.approx(infer)
+    agents = est["train_step_agents"]
+    batches = math.ceil(n_train / 32)
+    c_all = math.ceil(n_train / c.batch_scenes)
+    c_used = min(c_all, c.max_train_batches or c_all)
+    expect = (a_test * infer + 3 * (a_train / batches * 3.0 / agents + a_val / n_val * infer)
+              + c.epochs * (a_train * c_used / c_all * 2.0 / agents + a_val / n_val * infer))
     assert est["per_fold_s"]["eth"] == pytest.approx(expect)
     joint = E.estimate_run(PluginSet.load(RunConfig(
         imputer="linear", predictor="tests.support:TinyPredictor", corrector="cofe")), ds, prof,
