@@ -39,7 +39,12 @@ imputer's fill); ``output="absolute"`` takes it as the points themselves (unanch
 ``replace="missing"`` (default) replaces only missing points (``keeps_observed``);
 ``replace="all"`` lets it correct observed points too.  Ego rows are always returned unchanged.
 Trained jointly with a predictor, the corrected history handed on is detached (EgoFix learns from
-its own loss only, like the faithful CoFE) unless ``e2e=True``.
+its own loss only, like the faithful CoFE) unless ``e2e=True``.  ``stage="joint"`` (default)
+trains it in the predictor's stage, with the predictor's optimiser and rate (one optimiser for
+both: VRNN's 1e-4 at ``fast``, a thirtieth of EgoFix's own 3e-3); ``stage="separate"`` trains it
+first, alone, under its own training spec (as ``impute --corrector egofix`` does), then freezes
+it (:func:`t2fpv_bench.runs.stages.train_corrector_alone`); ``separate`` with ``e2e=True`` is
+refused.
 
 Loss: the mean Euclidean distance to the ground-truth history over the points it replaces (the
 history-error metric itself).  Trainable parameters with the defaults: 37,648 (32,528 with
@@ -70,6 +75,8 @@ ROW_WIDTH = {"track": 0, "ego": 0, "geometry": 0, "det_heading": 0, "shape": 0, 
 DEFAULT_INPUTS = "track+ego+geometry+det_heading+shape+motion"
 OUTPUTS = ("residual", "absolute")
 REPLACE = ("missing", "all")
+#: ``stage`` choices: trained in the predictor's stage, or before it, alone, then frozen.
+STAGES = ("joint", "separate")
 
 
 def parse_inputs(inputs: str) -> tuple[str, ...]:
@@ -100,8 +107,10 @@ class EgoFix(nn.Module, Corrector):
 
     def __init__(self, inputs: str = DEFAULT_INPUTS, output: str = "residual",
                  replace: str = "missing", hidden_size: int = 128, e2e: bool = False,
-                 mirror: bool = True) -> None:
+                 mirror: bool = True, stage: str = "joint") -> None:
         super().__init__()
+        if stage not in STAGES:
+            raise ValueError(f"EgoFix stage must be one of {STAGES}, got {stage!r}")
         if output not in OUTPUTS:
             raise ValueError(f"EgoFix output must be one of {OUTPUTS}, got {output!r}")
         if replace not in REPLACE:
@@ -116,17 +125,28 @@ class EgoFix(nn.Module, Corrector):
         for key, value in (("e2e", e2e), ("mirror", mirror)):
             if not isinstance(value, bool):
                 raise ValueError(f"EgoFix {key} must be true or false, got {value!r}")
+        if stage == "separate" and e2e:
+            raise ValueError("EgoFix stage='separate' contradicts e2e=True (a corrector trained "
+                             "separately is frozen: no predictor gradient reaches it)")
         self.e2e = e2e
         self.mirror = mirror
+        self.stage = stage
         # an instance that corrects observed points must not promise to keep them
         self.keeps_observed = replace == "missing"
         width = sum(OBS_LEN * GROUP_WIDTH[g] + ROW_WIDTH[g] for g in self.groups)
         self.net = MLP([width, self.hidden_size, self.hidden_size, OBS_LEN * 2])
 
     def get_config(self) -> dict[str, Any]:
-        """The constructor arguments (recorded in every result record)."""
-        return {"inputs": self.inputs, "output": self.output, "replace": self.replace,
-                "hidden_size": self.hidden_size, "e2e": self.e2e, "mirror": self.mirror}
+        """The constructor arguments (recorded in every result record); ``stage`` only when it
+        is ``separate``, so that the records made before the option read as they did."""
+        config = {"inputs": self.inputs, "output": self.output, "replace": self.replace,
+                  "hidden_size": self.hidden_size, "e2e": self.e2e, "mirror": self.mirror}
+        return config if self.stage == "joint" else {**config, "stage": self.stage}
+
+    @property
+    def trains_separately(self) -> bool:
+        """True when EgoFix trains before the predictor, alone, and is then frozen."""
+        return self.stage == "separate"
 
     # ------------------------------------------------------------------ plugin API
 

@@ -49,7 +49,7 @@ def test_parameter_count_follows_the_inputs(inputs: str, width: int) -> None:
                                   {"inputs": "track+ego+geometry", "mirror": False},
                                   {"inputs": "track+motion"}, {"inputs": "track+det_heading"},
                                   {"inputs": "track+shape"},
-                                  {"mirror": False}])
+                                  {"mirror": False}, {"stage": "separate"}])
 def test_registered_and_conforms(opts: dict) -> None:
     assert load_plugin("corrector", "egofix") is EgoFix
     check_corrector(EgoFix(**opts))
@@ -58,7 +58,8 @@ def test_registered_and_conforms(opts: dict) -> None:
 def test_bad_options_are_refused() -> None:
     for opts in ({"inputs": "ego"}, {"inputs": "track+score"}, {"output": "anchored"},
                  {"replace": "some"}, {"hidden_size": 0}, {"e2e": "yes"},
-                 {"inputs": "track+heading"}, {"mirror": "yes"}):
+                 {"inputs": "track+heading"}, {"mirror": "yes"}, {"stage": "apart"},
+                 {"stage": "separate", "e2e": True}):
         with pytest.raises(ValueError, match="EgoFix"):
             EgoFix(**opts)
     assert parse_inputs("geometry + track") == ("track", "geometry")
@@ -368,3 +369,26 @@ def test_learns_a_bias_along_the_detected_heading() -> None:
     errors = _held_out_errors(_heading_biased_batch(3), _heading_biased_batch(4),
                               ("track+ego", "track+ego+det_heading"))
     assert errors["track+ego+det_heading"] < 0.25 and errors["track+ego"] > 0.45, errors
+
+
+def test_stage_separate_trains_alone_under_its_own_spec_and_joint_reads_as_before(
+        tiny_ds, tmp_path) -> None:
+    from t2fpv_bench.runs import RunConfig, run
+    from t2fpv_bench.training.profiles import get_profile
+
+    # Catches: the default's recorded config changed (records made before the option would
+    # read as another method), the option not reaching the run's stages.
+    assert "stage" not in EgoFix().get_config() and not EgoFix().trains_separately
+    assert EgoFix(stage="separate").get_config()["stage"] == "separate"
+    assert EgoFix(stage="separate").trains_separately
+    cfg = RunConfig(imputer="linear", predictor="tests.support:TinyPredictor",
+                    corrector="egofix", corrector_options={"stage": "separate"},
+                    dataset=tiny_ds, out=tmp_path / "r", profile="smoke", folds=["eth"],
+                    progress=False)
+    fold = run(cfg)["folds"]["eth"]
+    stage = fold["training"]["corrector_stage"]
+    # Catches: EgoFix trained in the predictor's stage at the predictor's rate (one optimiser
+    # for both), instead of first, alone, at its own.
+    own = get_profile("smoke").stage_settings(EgoFix.training_spec, "egofix")
+    assert stage["epochs"][0]["lr"] == pytest.approx(own.lr)
+    assert set(fold["training"]["epochs"][0]["train_losses"]) == {"predictor 'tiny'"}
