@@ -120,7 +120,7 @@ def _print_estimate(plan: Any, ds: Any, jobs: int | None, stream: TextIO) -> Non
     est = estimate_grid([(c.config, todo[c.name]) for c in plan.cells], ds)
     per_job = (f", about {format_duration(est['estimated_s'] / jobs)} with {jobs} jobs"
                if jobs and jobs > 1 else "")
-    print(f"grid: estimated time at most {format_duration(est['estimated_s'])} of work on this "
+    print(f"grid: estimated time about {format_duration(est['estimated_s'])} of work on this "
           f"machine{per_job}", file=stream)
     if plan.spec.profile == "paper" and est["estimated_s"] > 3600:
         print("  the paper profile is the full reference budget; --profile quick gives "

@@ -62,7 +62,7 @@ def test_the_grid_prints_its_estimate_after_the_plan(tiny_ds, tmp_path, monkeypa
     lines = stream.getvalue().splitlines()
     assert seen == [[(1, ["eth"]), (2, ["eth"])]]
     i = next(i for i, ln in enumerate(lines) if ln.startswith("grid: 2 cells"))
-    assert lines[i + 1] == ("grid: estimated time at most 2h00m of work on this machine, about "
+    assert lines[i + 1] == ("grid: estimated time about 2h00m of work on this machine, about "
                             "1h00m with 2 jobs")
     # a second call finds every fold finished: nothing to estimate
     stream = io.StringIO()
@@ -81,6 +81,6 @@ def test_a_long_paper_grid_suggests_the_quick_profile(monkeypatch) -> None:
     stream = io.StringIO()
     grid._print_estimate(plan, None, None, stream)
     assert stream.getvalue().splitlines() == [
-        "grid: estimated time at most 4h00m of work on this machine",
+        "grid: estimated time about 4h00m of work on this machine",
         "  the paper profile is the full reference budget; --profile quick gives comparable "
         "numbers in a fraction of the time"]
