@@ -123,10 +123,10 @@ def summary_table(methods: list[Method]) -> Table:
     return t
 
 
-def _avg_over_folds(m: Method, getter: Any) -> float | None:
-    """Plain mean over the common folds of the mean over seeds."""
+def _avg_over_folds(m: Method, getter: Any, folds: list[str] | None = None) -> float | None:
+    """Plain mean over ``folds`` (default: the common folds) of the mean over seeds."""
     vals = []
-    for f in m.common_folds:
+    for f in m.common_folds if folds is None else folds:
         v = m.fold_values(f, getter)
         if len(v) != len(m.runs):
             return None
@@ -168,18 +168,20 @@ def slices_table(methods: list[Method]) -> Table:
     return t
 
 
-def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, str]]
-                    ) -> tuple[list[float | None], bool]:
+def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, str]],
+                    folds: list[str] | None = None) -> tuple[list[float | None], bool]:
     """The history error of ``m`` at ``keys`` (``(stage, key)``: stage ``imputed`` or
     ``final``, key a :func:`~t2fpv_bench.metrics.history_error` key), mean over seeds, then
-    over the common folds: over detection rows from the recorded histories where ``agents``
-    and the histories are there (second value True), else the records' own numbers (over every
-    row)."""
+    over ``folds`` (default: the common folds): over detection rows from the recorded
+    histories where ``agents`` and the histories are there (second value True), else the
+    records' own numbers (over every row)."""
+    folds = m.common_folds if folds is None else folds
+
     def detection() -> list[float | None] | None:
         if agents is None:
             return None
         per_fold: list[list[float | None]] = []
-        for f in m.common_folds:
+        for f in folds:
             seeds = []
             for r in m.runs:
                 h = agents.history_errors(r, f)
@@ -194,7 +196,7 @@ def _history_values(m: Method, agents: AgentCache | None, keys: list[tuple[str, 
     vals = detection()
     if vals is not None:
         return vals, True
-    return [_avg_over_folds(m, lambda fr, s=s, k=k: fr["history_error"][s].get(k))
+    return [_avg_over_folds(m, lambda fr, s=s, k=k: fr["history_error"][s].get(k), folds)
             for s, k in keys], False
 
 
@@ -241,25 +243,31 @@ POSITION_KEYS = {"before_first": "before first", "between": "between",
 def position_table(methods: list[Method], agents: AgentCache | None = None) -> Table:
     """History error of the missing points by where they lie in their row (before the first
     observed point, inside a gap, after the last one): imputed, final (after the corrector)
-    and the change, for every method with a corrector; rows and averaging as
-    :func:`history_table`."""
+    and the change, for every method with a corrector, per fold and (over two or more folds)
+    averaged as :func:`history_table` averages (fold ``Avg``)."""
     keys = [(s, k) for k in POSITION_KEYS for s in ("imputed", "final")]
-    rows = [(m, *_history_values(m, agents, keys)) for m in methods if m.cofe]
+    rows = []
+    for m in (m for m in methods if m.cofe):
+        folds = m.common_folds
+        rows += [(m, f, *_history_values(m, agents, keys, [f])) for f in folds]
+        if len(folds) > 1:
+            rows.append((m, "Avg", *_history_values(m, agents, keys)))
     over = {ok for *_, ok in rows}
-    cols = ["method", "profile"] + [f"{name} {what}" for name in POSITION_KEYS.values()
-                                    for what in ("imputed", "final", "change")]
+    cols = ["method", "profile", "fold"] + [f"{name} {what}" for name in POSITION_KEYS.values()
+                                            for what in ("imputed", "final", "change")]
     t = Table(cols + (["rows"] if len(over) > 1 else []),
               title="history error of the missing points by their place in the row, before and "
-              f"after correction, {_rows_what(over or {True})} (metres; mean over seeds, then "
-              "over folds)", align=["l", "l", *["r"] * 9, *(["l"] if len(over) > 1 else [])],
+              f"after correction, {_rows_what(over or {True})} (metres; mean over seeds; Avg: "
+              "then over folds)",
+              align=["l", "l", "l", *["r"] * 9, *(["l"] if len(over) > 1 else [])],
               signed=[c for c in cols if c.endswith(" change")])
-    for m, vals, ok in rows:
+    for m, fold, vals, ok in rows:
         cells: list[Any] = []
         for i in range(0, len(vals), 2):
             imp, fin = vals[i], vals[i + 1]
             cells += [imp, fin, None if imp is None or fin is None else fin - imp]
-        t.add(m.label, m.profile, *cells, *([("detections" if ok else "all")]
-                                           if len(over) > 1 else []))
+        t.add(m.label, m.profile, fold, *cells, *([("detections" if ok else "all")]
+                                                 if len(over) > 1 else []))
     t.notes.append("before first: missing points before the row's first observed one "
                    "(extrapolated backwards); between: inside a gap; after last: after its "
                    "last observed point (extrapolated forwards)")

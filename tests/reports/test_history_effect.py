@@ -95,14 +95,18 @@ class _Split:
 
 
 class _Agents(AgentCache):
-    """An AgentCache over given split arrays and recorded histories."""
+    """An AgentCache over given split arrays and recorded histories (the same for every fold,
+    or per fold with ``by_fold``: fold -> (arrays, histories))."""
 
-    def __init__(self, arrays: dict[str, np.ndarray], hist: dict[str, np.ndarray]):
-        super().__init__(type("D", (), {"split": lambda _, fold, part: _Split(arrays)})())
-        self._hist = hist
+    def __init__(self, arrays: dict[str, np.ndarray] | None = None,
+                 hist: dict[str, np.ndarray] | None = None, by_fold: dict | None = None):
+        by_fold = by_fold or {}
+        super().__init__(type("D", (), {"split": lambda _, fold, part: _Split(
+            by_fold[fold][0] if fold in by_fold else arrays)})())
+        self._hist, self._by_fold = hist, by_fold
 
     def histories(self, run, fold):
-        return self._hist
+        return self._by_fold[fold][1] if fold in self._by_fold else self._hist
 
 
 def test_position_table_splits_the_missing_points_by_place() -> None:
@@ -126,17 +130,30 @@ def test_position_table_splits_the_missing_points_by_place() -> None:
     corrected = Method("k", "vrnn", "linear", "cofe", "fast", [run])
     plain = Method("k0", "vrnn", "linear", None, "fast", [run])
     table = position_table([plain, corrected], agents)
-    (row,) = table.rows  # only methods with a corrector
+    (row,) = table.rows  # only methods with a corrector; one fold: no average row
     # Catches: the places swapped (before first vs after last), imputed and final swapped, the
     # change's sign flipped, a method without a corrector listed.
-    assert row[:2] == ["linear + cofe + vrnn", "fast"]
-    assert row[2:] == pytest.approx([1.0, 0.1, -0.9, 1.0, 0.2, -0.8, 1.0, 0.3, -0.7])
+    assert row[:3] == ["linear + cofe + vrnn", "fast", "eth"]
+    assert row[3:] == pytest.approx([1.0, 0.1, -0.9, 1.0, 0.2, -0.8, 1.0, 0.3, -0.7])
     # Catches: a change printed without its sign (only the change columns carry one).
     (printed,) = table.text_cells()
-    assert printed[2:] == ["1.000", "0.100", "-0.900", "1.000", "0.200", "-0.800", "1.000",
+    assert printed[3:] == ["1.000", "0.100", "-0.900", "1.000", "0.200", "-0.800", "1.000",
                            "0.300", "-0.700"]
     corrected_up = Method("k", "vrnn", "linear", "cofe", "fast", [run])
     worse = _Agents({"gt_hist": gt, "valid": valid, "is_ego": is_ego},
                     {"imputed": final, "final": imputed})
     (printed,) = position_table([corrected_up], worse).text_cells()
-    assert printed[4] == "+0.900"
+    assert printed[5] == "+0.900"
+    # Two folds: a row per fold, then their plain average.
+    two = Run(Path("r2"), {"seed": 1, "folds": {f: {"scored_subset": None}
+                                                for f in ("eth", "hotel")}})
+    arrays = {"gt_hist": gt, "valid": valid, "is_ego": is_ego}
+    per_fold = _Agents(by_fold={"eth": (arrays, {"imputed": imputed, "final": final}),
+                                "hotel": (arrays, {"imputed": imputed * 3, "final": final})})
+    rows = position_table([Method("k2", "vrnn", "linear", "cofe", "fast", [two])],
+                          per_fold).rows
+    # Catches: the folds' rows swapped or averaged, the average row missing or taken over the
+    # pooled points instead of the fold means.
+    assert [r[2] for r in rows] == ["eth", "hotel", "Avg"]
+    assert rows[1][3:6] == pytest.approx([3.0, 0.1, -2.9])
+    assert rows[2][3:6] == pytest.approx([2.0, 0.1, -1.9])
