@@ -18,7 +18,7 @@ from t2fpv_bench.reports.agents import (
     level_label,
 )
 from t2fpv_bench.reports.methods import Method, paired_runs, paired_seeds
-from t2fpv_bench.reports.paper import DISPLAY
+from t2fpv_bench.reports.paper import DISPLAY, corrector_name
 from t2fpv_bench.reports.sections import UNIT_TEXT, AgentCache
 from t2fpv_bench.tables import Table
 
@@ -28,11 +28,6 @@ def _corrector_order(corrector: str | None) -> tuple[int, str]:
     if corrector is None:
         return (0, "")
     return (1 if corrector.startswith("cofe") else 2, corrector)
-
-
-def corrector_name(corrector: str | None) -> str:
-    """A method's corrector as a table shows it (``none`` without one)."""
-    return "none" if corrector is None else DISPLAY.get(corrector, corrector)
 
 
 def cofe_pairs(methods: list[Method]) -> list[tuple[Method, Method]]:

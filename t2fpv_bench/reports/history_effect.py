@@ -20,9 +20,9 @@ from scipy.stats import spearmanr
 from t2fpv_bench.metrics import history_distances
 from t2fpv_bench.raw import FOLDS
 from t2fpv_bench.reports.agents import bootstrap_mean, level_label
-from t2fpv_bench.reports.corrector_effect import corrector_name, interval_text
+from t2fpv_bench.reports.corrector_effect import interval_text
 from t2fpv_bench.reports.methods import Method, paired_runs, paired_seeds
-from t2fpv_bench.reports.paper import DISPLAY
+from t2fpv_bench.reports.paper import DISPLAY, corrector_name
 from t2fpv_bench.reports.sections import UNIT_TEXT
 from t2fpv_bench.tables import Table
 

@@ -53,6 +53,11 @@ PAPER_TABLE_II = _CARD_TABLE_II
 DISPLAY = {"vrnn": "VRNN", "avrnn": "A-VRNN", "sgnet": "SGNet", "linear": "linear",
            "smooth": "smooth", "naomi": "NAOMI", "cofe": "CoFE"}
 
+
+def corrector_name(corrector: str | None) -> str:
+    """A method's corrector as a table shows it (``none`` without one)."""
+    return "none" if corrector is None else DISPLAY.get(corrector, corrector)
+
 #: The built-ins behind the paper's cells: only these distributions count as a match.
 BUILTIN_DISTRIBUTION = "t2fpv-bench"
 

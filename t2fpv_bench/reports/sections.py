@@ -25,7 +25,13 @@ from t2fpv_bench.reports.methods import (
     _test,
     method_average,
 )
-from t2fpv_bench.reports.paper import DISPLAY, PAPER_TABLE_II, PAPER_TABLE_III, faithful_cell
+from t2fpv_bench.reports.paper import (
+    DISPLAY,
+    PAPER_TABLE_II,
+    PAPER_TABLE_III,
+    corrector_name,
+    faithful_cell,
+)
 from t2fpv_bench.reports.table3 import Cell, table3_layout
 from t2fpv_bench.tables import Table
 
@@ -56,14 +62,15 @@ def table3_layout_tables(methods: list[Method]) -> list[HtmlTable]:
 
 
 def table3_tables(methods: list[Method]) -> list[HtmlTable]:
-    """The per-fold detail of Table III, per predictor (and profile): rows imputer x CoFE,
-    columns the five folds and the average as ``minADE / minFDE`` (± std over seeds); the
-    better of with and without CoFE (lower minADE) in bold; the paper's average beside."""
+    """The per-fold detail of Table III, per predictor (and profile): rows imputer x corrector
+    setting (none, CoFE, another corrector), columns the five folds and the average as
+    ``minADE / minFDE`` (± std over seeds); per imputer and column the lowest minADE of its
+    corrector settings in bold (when it has two or more); the paper's average beside."""
     out = []
     keys = list(dict.fromkeys((m.predictor, m.profile) for m in methods))
     for pred, profile in keys:
         ms = [m for m in methods if m.predictor == pred and m.profile == profile]
-        cols = ["imputer", "CoFE", "seeds", *FOLDS, "Avg", "paper Avg"]
+        cols = ["imputer", "corrector", "seeds", *FOLDS, "Avg", "paper Avg"]
         name = DISPLAY.get(pred, pred)
         t = Table(cols, title=f"{name} (profile {profile}) per fold: minADE / minFDE, metres")
         ades: list[list[float | None]] = []
@@ -80,13 +87,13 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
             row_ade.append(a[0])
             cell = faithful_cell(m.runs[0].record)
             paper = PAPER_TABLE_III[cell] if cell is not None else None
-            t.add(DISPLAY.get(m.imputer, m.imputer), "yes" if m.cofe else "no",
+            t.add(DISPLAY.get(m.imputer, m.imputer), corrector_name(m.corrector),
                   ",".join(map(str, m.seeds)), *cells,
                   "-" if paper is None else f"{paper[0]:.2f} / {paper[1]:.2f}")
             ades.append(row_ade)
         bold = set()
         for i, m in enumerate(ms):
-            twin = [j for j, o in enumerate(ms) if o.imputer == m.imputer and o.cofe != m.cofe]
+            twin = [j for j, o in enumerate(ms) if o.imputer == m.imputer and j != i]
             for c in range(len(FOLDS) + 1):
                 mine = ades[i][c]
                 if mine is None:
@@ -95,8 +102,8 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
                     bold.add((i, 3 + c))
         if any(len(m.common_folds) != len(FOLDS) for m in ms):
             t.notes.append("* average over the folds every seed finished, not all five")
-        t.notes.append("bold: the better (lower minADE) of with and without CoFE; ± is the "
-                       "standard deviation over seeds")
+        t.notes.append("bold: per imputer, the lowest minADE of its corrector settings; ± is "
+                       "the standard deviation over seeds")
         out.append(HtmlTable(t, bold=bold, id=f"table3-{pred}-{profile}"))
     return out
 

@@ -36,14 +36,32 @@ def test_table3_cells_are_mean_and_std_over_seeds(built, grid: Path) -> None:
     ades = [r["folds"]["eth"]["test"]["min_ade"] for r in runs]
     fdes = [r["folds"]["eth"]["test"]["min_fde"] for r in runs]
     table = ctx["table3_folds"][0]
-    cofe_row = next(r for r in table["rows"] if r[1]["text"] == "yes")
+    cofe_row = next(r for r in table["rows"] if r[1]["text"] == "CoFE")
     want = (f"{np.mean(ades):.3f}±{np.std(ades, ddof=1):.3f} / "
             f"{np.mean(fdes):.3f}±{np.std(fdes, ddof=1):.3f}")
     assert cofe_row[3]["text"] == want
     assert cofe_row[3]["bold"] and cofe_row[-2]["bold"]  # CoFE is better: bold
-    plain = next(r for r in table["rows"] if r[1]["text"] == "no")
+    plain = next(r for r in table["rows"] if r[1]["text"] == "none")
     assert not any(c["bold"] for c in plain)
     assert cofe_row[-1]["text"] == "1.31 / 1.84"  # the paper's linear+CoFE VRNN average
+
+
+def test_per_fold_detail_names_each_corrector_and_bolds_the_lowest(tiny_report_ds,
+                                                                   tmp_path) -> None:
+    from t2fpv_bench.reports.methods import collect_runs, group_methods
+    from t2fpv_bench.reports.sections import table3_tables
+
+    make_run(tmp_path, tiny_report_ds, corrector=None, base=1.0)
+    make_run(tmp_path, tiny_report_ds, corrector="cofe", base=1.2)  # -0.3: 0.9
+    make_run(tmp_path, tiny_report_ds, corrector="egofix", base=1.0)  # -0.3: 0.7
+    (table,) = table3_tables(group_methods(collect_runs([tmp_path])))
+    rows = {r[1]: r for r in table.table.rows}
+    # Catches: an EgoFix row labelled "CoFE: yes" (a corrector flag, not its name), the bold
+    # going to every row with a corrector, or to the better of a pair instead of the lowest.
+    assert set(rows) == {"none", "CoFE", "egofix"}
+    index = {r[1]: i for i, r in enumerate(table.table.rows)}
+    assert (index["egofix"], 3) in table.bold
+    assert (index["CoFE"], 3) not in table.bold and (index["none"], 3) not in table.bold
 
 
 def test_cofe_effect_is_paired_over_agents_with_an_interval(built, grid, tiny_report_ds) -> None:
