@@ -231,8 +231,8 @@ def build_report(paths: list[str | Path], dataset: Any = None,
                 panels, f"test scene {fold}:{index}"), "caption": (
                 f"test scene {fold}:{index}, one panel per method: each agent in its own "
                 "colour, with its raw detections (x; o for the ego), imputed history (dotted), "
-                "corrected history (solid, CoFE runs), GT history and future (thick pale line, "
-                "the future dashed) and its K = 20 predictions (thin lines). "
+                "corrected history (solid, runs with a corrector), GT history and future "
+                "(thick pale line, the future dashed) and its K = 20 predictions (thin lines). "
                 + " ".join(notes)).strip()})
     else:
         warnings.append("no --dataset: the miss rate, the CoFE bootstrap, the trajectory "
