@@ -72,7 +72,8 @@ def table3_tables(methods: list[Method]) -> list[HtmlTable]:
         ms = [m for m in methods if m.predictor == pred and m.profile == profile]
         cols = ["imputer", "corrector", "seeds", *FOLDS, "Avg", "paper Avg"]
         name = DISPLAY.get(pred, pred)
-        t = Table(cols, title=f"{name} (profile {profile}) per fold: minADE / minFDE, metres")
+        t = Table(cols, title=f"{name} (profile {profile}) per fold: minADE / minFDE, metres",
+                  align=["l", "l", *["r"] * (len(cols) - 2)])
         ades: list[list[float | None]] = []
         for m in ms:
             cells, row_ade = [], []
