@@ -94,12 +94,13 @@ def preview_grid(spec: GridSpec, jobs: int | None = None, estimate: bool = True,
         from t2fpv_bench.runs.estimate import estimate_grid
 
         est = estimate_grid([(c.config, todo[c.name]) for c in plan.cells], ds)
+    finished = set(plan.skipped)
     cells = []
     for i, c in enumerate(plan.cells):
         cells.append({
             "run": c.name, "dir": str(c.run_dir), "imputer": c.imputer,
             "corrector": c.corrector, "predictor": c.predictor, "seed": c.seed,
-            "finished": [f for f in spec.folds if (c.name, f) in set(plan.skipped)],
+            "finished": [f for f in spec.folds if (c.name, f) in finished],
             "to_run": todo[c.name],
             "estimated_s": None if not estimate else est["per_run_s"][i] if est else 0.0})
     return {"out": str(spec.out), "profile": spec.profile, "folds": list(spec.folds),

@@ -129,10 +129,8 @@ def build_groups(entries: list[Entry]) -> list[Group]:
         group.rows = [_pool(v, complete=group.folds == FOLDS) for v in by_method.values()]
         _name_variants(group.rows)
         rank_rows(group.rows)
-        for r in group.rows:  # a baseline's numbers are untrained ones in every group
-            untrained = r.entries[0].profile == UNTRAINED_PROFILE
-            r.label = protocol_label(UNTRAINED_PROFILE, group.folds) if untrained \
-                else group.label
+        for r in group.rows:  # by the row's own profile: a baseline is untrained in every group
+            r.label = protocol_label(r.entries[0].profile, group.folds)
     _add_bev_references(groups, baselines)
     _flag_shared_predictions([r for g in groups.values() for r in g.rows])
 

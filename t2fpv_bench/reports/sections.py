@@ -330,10 +330,13 @@ class AgentCache:
         key = (str(run.dir), fold)
         if key not in self._history_errors:
             hist = self.histories(run, fold)
-            a = self.dataset.split(fold, "test").scored(run.folds[fold].get("scored_subset")).arrays
-            self._history_errors[key] = None if hist is None else {
-                s: detection_history_error(hist[s], a["gt_hist"], a["valid"], a["is_ego"])
-                for s in ("imputed", "final")}
+            errors = None
+            if hist is not None:
+                a = self.dataset.split(fold, "test").scored(
+                    run.folds[fold].get("scored_subset")).arrays
+                errors = {s: detection_history_error(hist[s], a["gt_hist"], a["valid"],
+                                                     a["is_ego"]) for s in ("imputed", "final")}
+            self._history_errors[key] = errors
         return self._history_errors[key]
 
 
